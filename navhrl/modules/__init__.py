@@ -1,0 +1,1 @@
+"""Reusable numerical modules: SFA, ICA, GWR (usable outside the pipeline)."""
