@@ -1,0 +1,51 @@
+# navhrl: the whole pipeline's configuration. Every group has its own folder under conf/.
+# Run `navhrl --cfg job` to print the composed config, `navhrl --help` for the groups.
+defaults:
+  - navhrl_schema          # typed schema (navhrl/config.py): typos in keys are errors
+  - world: two_boxes       # layout of the arena (conf/world/*.yaml)
+  - explore: paper         # exploration dataset (Section 5.2: 8000 turning + 10000 forward frames)
+  - _self_
+  - optional debug: null   # `debug=smoke` shrinks every stage for a quick end-to-end run
+
+# which pipeline stage to run; later stages (cells, maps, navigation, report) build on this one
+stage: explore
+# torch device for rendering and learning: cpu, cuda, cuda:1, ...
+device: cpu
+# global seed (stages derive their own seeds from it where they have none)
+seed: 0
+# show progress bars
+progress: true
+
+# RatLab's camera (Section 5.1): a 320 x 40 RGB panorama, 320 deg horizontal field of view
+camera:
+  camera_height: 3.0        # eye height above the floor (walls are 10 high)
+  width: 320                # one column per degree
+  height: 40                # rows
+  fov_h: 320.0              # horizontal field of view (deg)
+  fov_v: 40.0               # vertical field of view of each column's perspective camera (deg)
+  texture_seed: 0           # seed of the procedural textures
+  texels_per_unit: 6.4      # wall texture resolution (texels per world unit)
+  floor_texels_per_unit: 4.0
+
+# the navigation task (Section 5.4.1)
+env:
+  batch_size: 1             # robots simulated in parallel
+  step_size: 0.2            # distance moved per compass action
+  body_radius: 0.5          # closer than this to a wall or obstacle is a collision
+  max_steps: 1000           # episode length limit
+  start_mode: random        # random (training) or fixed (the layout's start: evaluation)
+  target_radius: 2.0        # the target counts as reached within this distance
+  goal_reward: 2.0          # extrinsic reward at the target (ends the episode)
+  collision_reward: -1.0    # extrinsic reward on collision (ends the episode)
+
+paths:
+  cache_dir: outputs/cache  # datasets and trained encoders shared between runs
+
+hydra:
+  run:
+    dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,3 @@
+# RatLab's default 60 x 40 box, no obstacles.
+layout: rectangle
+wall_height: 10.0

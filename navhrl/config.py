@@ -1,0 +1,129 @@
+"""Typed config schemas behind ``conf/`` (Hydra structured configs).
+
+The YAML files under ``conf/`` hold the values (every number of the paper, with a comment); these
+dataclasses define which keys exist, so a typo such as ``explore.turnig_frames=10`` fails with an
+error that names the key instead of being silently ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from navhrl.envs.layouts import LAYOUTS, Layout
+
+__all__ = [
+    "CameraConfig",
+    "EnvConfig",
+    "ExploreConfig",
+    "NavhrlConfig",
+    "WorldConfig",
+    "layout_from_config",
+    "register_configs",
+]
+
+
+@dataclass
+class WorldConfig:
+    layout: str = "two_boxes"
+    boundary: Any = None
+    walls: Any = None
+    boxes: Any = None
+    start: Any = None
+    target: Any = None
+    wall_height: float = 10.0
+
+
+@dataclass
+class CameraConfig:
+    camera_height: float = 3.0
+    width: int = 320
+    height: int = 40
+    fov_h: float = 320.0
+    fov_v: float = 40.0
+    texture_seed: int = 0
+    texels_per_unit: float = 6.4
+    floor_texels_per_unit: float = 4.0
+
+
+@dataclass
+class EnvConfig:
+    batch_size: int = 1
+    step_size: float = 0.2
+    body_radius: float = 0.5
+    max_steps: int = 1000
+    start_mode: str = "random"
+    target_radius: float = 2.0
+    goal_reward: float = 2.0
+    collision_reward: float = -1.0
+
+
+@dataclass
+class ExploreConfig:
+    turning_frames: int = 8000
+    forward_frames: int = 10000
+    random_walk_frames: int = 0
+    robots: int = 64
+    seed: int = 0
+    speed: float = 0.4
+    wall_offset: float = 5.0
+    run_steps: list[int] = field(default_factory=lambda: [10, 60])
+    turn_deg: list[float] = field(default_factory=lambda: [180.0, 360.0])
+    turn_rate_deg: float = 8.0
+    heading_jitter_deg: float = 1.0
+    momentum: float = 0.55
+    arc_deg: float = 320.0
+
+
+@dataclass
+class PathsConfig:
+    cache_dir: str = "outputs/cache"
+
+
+@dataclass
+class NavhrlConfig:
+    stage: str = "explore"
+    device: str = "cpu"
+    seed: int = 0
+    progress: bool = True
+    world: WorldConfig = MISSING
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    explore: ExploreConfig = MISSING
+    paths: PathsConfig = field(default_factory=PathsConfig)
+
+
+def layout_from_config(cfg: Any) -> Layout:
+    """A :class:`Layout` from a ``world`` config: a registered layout, with any geometry field
+    that is set overriding it (``layout: custom`` needs at least ``boundary``)."""
+    fields = ("boundary", "walls", "boxes", "start", "target")
+    given = {k: cfg[k] for k in fields if cfg.get(k) is not None}
+    if cfg.layout in LAYOUTS:
+        base = LAYOUTS[cfg.layout]
+        merged = {
+            "name": base.name,
+            "boundary": base.boundary,
+            "walls": base.walls,
+            "boxes": base.boxes,
+            "start": base.start,
+            "target": base.target,
+        }
+    elif cfg.layout == "custom":
+        if "boundary" not in given:
+            raise ValueError("world.layout=custom needs world.boundary: [[x, y], ...]")
+        merged = {"name": "custom"}
+    else:
+        raise ValueError(
+            f"unknown world layout {cfg.layout!r}; known layouts: {sorted(LAYOUTS)} or 'custom'"
+        )
+    merged.update({k: list(v) if not isinstance(v, tuple) else v for k, v in given.items()})
+    return Layout.from_config(merged)
+
+
+def register_configs() -> None:
+    """Register the schemas with Hydra's ConfigStore (``navhrl_schema``)."""
+    cs = ConfigStore.instance()
+    cs.store(name="navhrl_schema", node=NavhrlConfig)

@@ -1,0 +1,83 @@
+"""The Hydra app: configs compose, typos fail loudly, the main job runs end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from navhrl.cli import CONFIG_DIR
+from navhrl.config import layout_from_config, register_configs
+from navhrl.envs import LAYOUTS
+
+register_configs()
+
+
+def _compose(*overrides: str):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+@pytest.mark.parametrize(
+    "world", sorted(p.stem for p in (Path(CONFIG_DIR) / "world").glob("*.yaml"))
+)
+def test_every_world_config_composes(world: str) -> None:
+    cfg = _compose(f"world={world}")
+    layout = layout_from_config(cfg.world)
+    assert layout.name == world
+
+
+def test_world_yaml_matches_the_registered_layout() -> None:
+    values = yaml.safe_load((Path(CONFIG_DIR) / "world" / "two_boxes.yaml").read_text())
+    layout = LAYOUTS["two_boxes"]
+    assert [tuple(map(float, b)) for b in values["boxes"]] == list(layout.boxes)
+    assert tuple(map(float, values["start"])) == layout.start
+    assert tuple(map(float, values["target"])) == layout.target
+
+
+def test_paper_numbers_are_the_defaults() -> None:
+    cfg = _compose()
+    assert cfg.explore.turning_frames == 8000 and cfg.explore.forward_frames == 10000
+    assert cfg.camera.width == 320 and cfg.camera.height == 40 and cfg.camera.fov_h == 320
+    assert cfg.env.step_size == 0.2 and cfg.env.max_steps == 1000
+
+
+def test_config_typo_is_an_error() -> None:
+    with pytest.raises(Exception, match="turnig_frames"):
+        _compose("explore.turnig_frames=10")
+
+
+def test_unknown_world_is_an_error() -> None:
+    with pytest.raises(Exception, match="moon"):
+        _compose("world=moon")
+
+
+def test_custom_layout_from_overrides() -> None:
+    cfg = _compose("world=rectangle", "world.boxes=[[10,10,20,20]]")
+    assert layout_from_config(cfg.world).boxes == ((10.0, 10.0, 20.0, 20.0),)
+    cfg = _compose("world=rectangle", "world.layout=mars")
+    with pytest.raises(ValueError, match="unknown world layout 'mars'"):
+        layout_from_config(cfg.world)
+
+
+def test_main_job_smoke_run(tmp_path) -> None:
+    """`navhrl debug=smoke` writes Figure 4, the panorama and the dataset; a rerun reuses it."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    args = [sys.executable, "-m", "navhrl.cli", "debug=smoke", f"paths.cache_dir={tmp_path}/cache"]
+    for run in ("first", "second"):
+        out = tmp_path / run
+        subprocess.run([*args, f"hydra.run.dir={out}"], check=True, env=env, capture_output=True)
+        summary = json.loads((out / "summary.json").read_text())
+        assert (out / "figure4.png").stat().st_size > 10_000
+        assert (out / "panorama.png").is_file()
+        assert summary["counts"] == {"turning": 200, "forward": 200, "random_walk": 100}
+        assert summary["cache_hit"] == (run == "second")
+        cfg = OmegaConf.load(out / ".hydra" / "config.yaml")
+        assert cfg.explore.turning_frames == 200

@@ -1,0 +1,66 @@
+"""Layouts and free-space geometry."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from navhrl.envs import LAYOUTS, Layout, World, make_layout
+
+
+def test_unknown_layout_names_the_value() -> None:
+    with pytest.raises(ValueError, match="unknown world layout 'moon_base'.*two_boxes"):
+        make_layout("moon_base")
+
+
+def test_obstacle_outside_arena_is_rejected() -> None:
+    with pytest.raises(ValueError, match=r"obstacle \[50, 30, 70, 35\].*outside"):
+        Layout(name="bad", boundary=((0, 0), (60, 0), (60, 40), (0, 40)), boxes=((50, 30, 70, 35),))
+
+
+def test_malformed_box_is_rejected() -> None:
+    with pytest.raises(ValueError, match="x_min < x_max"):
+        Layout(name="bad", boundary=((0, 0), (60, 0), (60, 40), (0, 40)), boxes=((30, 10, 20, 20),))
+
+
+def test_default_boxes_block_the_diagonal() -> None:
+    """The straight line from start to target passes through an obstacle (Figure 8a)."""
+    layout = LAYOUTS["two_boxes"]
+    world = World(layout)
+    t = torch.linspace(0, 1, 500)[:, None]
+    line = torch.tensor(layout.start) * (1 - t) + torch.tensor(layout.target) * t
+    assert (~world.is_free(line)).any()
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_clearance_known_values(name: str) -> None:
+    world = World(name)
+    x0, y0, x1, y1 = world.bounds
+    start = torch.tensor([world.layout.start])
+    assert world.is_free(start).all()
+    assert (world.clearance(start) > 0).all()
+    outside = torch.tensor([[x0 - 1.0, y0 - 1.0], [x1 + 5.0, (y0 + y1) / 2]])
+    assert (world.clearance(outside) < 0).all()
+
+
+def test_clearance_is_distance_to_nearest_wall() -> None:
+    world = World("two_boxes")
+    pos = torch.tensor([[3.0, 20.0], [30.0, 1.5], [10.0, 19.0], [22.0, 12.0], [22.0, 20.0]])
+    # west wall 3 away; south wall 1.5; box A (x 18..26) 8 away; box A bottom 2 away; inside box A
+    expected = torch.tensor([3.0, 1.5, 8.0, 2.0])
+    got = world.clearance(pos)
+    assert torch.allclose(got[:4], expected, atol=1e-5)
+    assert got[4] < 0
+
+
+def test_l_room_cut_out_corner_is_not_free() -> None:
+    world = World("l_room")
+    assert not world.is_free(torch.tensor([[10.0, 30.0]])).any()
+    assert world.is_free(torch.tensor([[10.0, 10.0], [40.0, 30.0]])).all()
+
+
+def test_sample_free_respects_margin() -> None:
+    world = World("two_boxes")
+    pos = world.sample_free(500, 5.0, torch.Generator().manual_seed(0))
+    assert pos.shape == (500, 2)
+    assert (world.clearance(pos) >= 5.0 - 1e-5).all()
