@@ -31,7 +31,7 @@ from navhrl.envs.renderer import PanoramaRenderer
 
 __all__ = ["ExplorationSpec", "collect_exploration", "save_dataset", "load_dataset"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # bump whenever the same config would produce different frames
 
 
 @dataclass
@@ -72,82 +72,100 @@ def _segments(robot: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
     return torch.cumsum(new.long(), 0) - 1
 
 
-def _split(
-    frames: torch.Tensor, pose: torch.Tensor, phase: torch.Tensor, keep: torch.Tensor, limit: int
-) -> TensorDict:
-    """Frames ``[T, B, ...]`` where ``keep [T, B]``, robot-major, the first ``limit`` of them."""
-    t_idx, b_idx = keep.T.nonzero(as_tuple=True)[::-1]  # nonzero of [B, T]: robot-major order
+def _select(phase: torch.Tensor, wanted: int, limit: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first ``limit`` frames of phase ``wanted`` in time order (``phase [T, B]``), returned
+    robot-major as ``(t, b)`` index tensors so that each robot's frames are contiguous in time."""
+    t_idx, b_idx = (phase == wanted).nonzero(as_tuple=True)  # time-major order
     t_idx, b_idx = t_idx[:limit], b_idx[:limit]
+    order = torch.argsort(b_idx * phase.shape[0] + t_idx)
+    return t_idx[order], b_idx[order]
+
+
+def _render_split(
+    renderer: PanoramaRenderer,
+    pose: torch.Tensor,
+    phase: torch.Tensor,
+    t_idx: torch.Tensor,
+    b_idx: torch.Tensor,
+    desc: str,
+    progress: bool,
+    chunk: int = 256,
+) -> TensorDict:
+    """Render the selected poses of a walk (``pose [T, B, 3]``) in large batches."""
+    sel = pose[t_idx, b_idx]
+    pixels = torch.empty((len(sel), renderer.height, renderer.width, 3), dtype=torch.uint8)
+    for start in tqdm(range(0, len(sel), chunk), desc=desc, unit="batch", disable=not progress,
+                      leave=False):  # fmt: skip
+        part = sel[start : start + chunk].to(renderer.device)
+        pixels[start : start + chunk] = renderer.render(part[:, :2], part[:, 2]).cpu()
     return TensorDict(
-        pixels=frames[t_idx, b_idx],
-        pose=pose[t_idx, b_idx],
+        pixels=pixels,
+        pose=sel,
         phase=phase[t_idx, b_idx],
         robot=b_idx,
         step=t_idx,
         segment=_segments(b_idx, t_idx),
-        batch_size=[len(t_idx)],
+        batch_size=[len(sel)],
     )
 
 
-def _start_poses(renderer: PanoramaRenderer, spec: ExplorationSpec, gen: torch.Generator):
-    world = renderer.world
+def _start_poses(world, spec: ExplorationSpec, gen: torch.Generator):
     pos = world.sample_free(spec.robots, spec.wall_offset + spec.speed, gen)
     heading = (torch.rand(spec.robots, generator=gen) * 2 - 1) * math.pi
     return pos, heading.to(world.device)
 
 
-def _run(walk, renderer, n_steps: int, desc: str, progress: bool, phase_label: int | None = None):
-    frames, poses, phases = [], [], []
-    for _ in tqdm(range(n_steps), desc=desc, unit="step", disable=not progress, leave=False):
+def _walk(walk, n_steps: int | None, quotas: dict[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Step a batched walk (poses only, nothing rendered) for ``n_steps`` steps, or until every
+    phase in ``quotas`` has that many frames. Returns ``pose [T, B, 3]`` and ``phase [T, B]``."""
+    poses, phases = [], []
+    counts = dict.fromkeys(quotas, 0)
+    while (n_steps is None and any(counts[p] < q for p, q in quotas.items())) or (
+        n_steps is not None and len(poses) < n_steps
+    ):
         out = walk.step()
         pos, heading = out[0], out[1]
-        phase = out[2] if phase_label is None else torch.full_like(heading, phase_label).long()
-        frames.append(renderer.render(pos, heading).cpu())
+        phase = out[2] if len(out) > 2 else torch.full_like(heading, next(iter(quotas))).long()
         poses.append(torch.cat([pos, heading[:, None]], -1).cpu())
         phases.append(phase.cpu())
-    return torch.stack(frames), torch.stack(poses), torch.stack(phases)
+        for p in counts:
+            counts[p] += int((phase == p).sum())
+    return torch.stack(poses), torch.stack(phases)
 
 
 def collect_exploration(
     renderer: PanoramaRenderer, spec: ExplorationSpec, progress: bool = True
 ) -> dict[str, TensorDict]:
-    """Render an exploration of ``renderer.world`` as specified. Same spec and seed, same frames."""
+    """Render an exploration of ``renderer.world`` as specified. Same spec and seed, same frames.
+
+    The walks run first (poses only); the frames kept are then rendered in large batches.
+    """
     gen = torch.Generator().manual_seed(spec.seed)
     world, out = renderer.world, {}
-    if spec.turning_frames or spec.forward_frames:
-        pos, heading = _start_poses(renderer, spec, gen)
+    quotas = {PHASES["turning"]: spec.turning_frames, PHASES["forward"]: spec.forward_frames}
+    quotas = {p: q for p, q in quotas.items() if q}
+    if quotas:
         walk = PhaseSeparatedWalk(
-            world, pos, heading, gen, speed=spec.speed, wall_offset=spec.wall_offset,
-            run_steps=tuple(spec.run_steps), turn_deg=tuple(spec.turn_deg),
-            turn_rate_deg=spec.turn_rate_deg, heading_jitter_deg=spec.heading_jitter_deg,
+            world, *_start_poses(world, spec, gen), gen, speed=spec.speed,
+            wall_offset=spec.wall_offset, run_steps=tuple(spec.run_steps),
+            turn_deg=tuple(spec.turn_deg), turn_rate_deg=spec.turn_rate_deg,
+            heading_jitter_deg=spec.heading_jitter_deg,
         )  # fmt: skip
-        frames, poses, phases = [], [], []
-        n_turn = n_fwd = 0
-        bar = tqdm(total=spec.turning_frames + spec.forward_frames, desc="exploring",
-                   unit="frame", disable=not progress, leave=False)  # fmt: skip
-        while n_turn < spec.turning_frames or n_fwd < spec.forward_frames:
-            f, p, ph = _run(walk, renderer, 16, "", False)
-            frames.append(f), poses.append(p), phases.append(ph)
-            t, fw = int((ph == PHASES["turning"]).sum()), int((ph == PHASES["forward"]).sum())
-            bar.update(min(t, max(spec.turning_frames - n_turn, 0))
-                       + min(fw, max(spec.forward_frames - n_fwd, 0)))  # fmt: skip
-            n_turn, n_fwd = n_turn + t, n_fwd + fw
-        bar.close()
-        frames, poses, phases = torch.cat(frames), torch.cat(poses), torch.cat(phases)
-        for name, limit in (("turning", spec.turning_frames), ("forward", spec.forward_frames)):
-            if limit:
-                out[name] = _split(frames, poses, phases, phases == PHASES[name], limit)
-        del frames
+        pose, phase = _walk(walk, None, quotas)
+        for name in ("turning", "forward"):
+            if PHASES[name] in quotas:
+                t_idx, b_idx = _select(phase, PHASES[name], quotas[PHASES[name]])
+                out[name] = _render_split(renderer, pose, phase, t_idx, b_idx, name, progress)
     if spec.random_walk_frames:
-        pos, heading = _start_poses(renderer, spec, gen)
-        walk = RatWalk(world, pos, heading, gen, speed=spec.speed, momentum=spec.momentum,
-                       arc_deg=spec.arc_deg, wall_offset=spec.wall_offset)  # fmt: skip
-        n_steps = math.ceil(spec.random_walk_frames / spec.robots)
-        frames, poses, phases = _run(
-            walk, renderer, n_steps, "random walk", progress, PHASES["random_walk"]
+        walk = RatWalk(world, *_start_poses(world, spec, gen), gen, speed=spec.speed,
+                       momentum=spec.momentum, arc_deg=spec.arc_deg,
+                       wall_offset=spec.wall_offset)  # fmt: skip
+        label = PHASES["random_walk"]
+        pose, phase = _walk(walk, math.ceil(spec.random_walk_frames / spec.robots), {label: 0})
+        t_idx, b_idx = _select(phase, label, spec.random_walk_frames)
+        out["random_walk"] = _render_split(
+            renderer, pose, phase, t_idx, b_idx, "random walk", progress
         )
-        keep = torch.ones(phases.shape, dtype=torch.bool)
-        out["random_walk"] = _split(frames, poses, phases, keep, spec.random_walk_frames)
     return out
 
 
