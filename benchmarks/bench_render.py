@@ -1,6 +1,6 @@
 """Rendering throughput: panoramas per second at B = 1, 16, 256, and RatLabEnv steps per second.
 
-    python benchmarks/bench_render.py [--device cpu] [--compile] [--repeats 15]
+    python -m benchmarks.bench_render [--device cpu] [--repeats 15]
 
 Goals (issue 2, this 2-core machine): >= 10,000 frames/s at B = 256, >= 1,000 frames/s at B = 1.
 """
@@ -19,28 +19,25 @@ from navhrl.envs import PanoramaRenderer, RatLabEnv, World
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--compile", action="store_true", help="also time torch.compile'd render")
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 256])
     args = parser.parse_args()
     world = World("two_boxes", device=args.device)
-    modes = ["eager"] + (["compiled"] if args.compile else [])
     rows = []
-    for mode in modes:
-        renderer = PanoramaRenderer(world, compile=(mode == "compiled"))
-        for batch in args.batches:
-            gen = torch.Generator().manual_seed(batch)
-            pos = world.sample_free(batch, 1.0, gen)
-            heading = (torch.rand(batch, generator=gen) * 2 - 1) * 3.1416
-            sync = torch.cuda.synchronize if pos.is_cuda else (lambda: None)
+    renderer = PanoramaRenderer(world)
+    for batch in args.batches:
+        gen = torch.Generator().manual_seed(batch)
+        pos = world.sample_free(batch, 1.0, gen)
+        heading = (torch.rand(batch, generator=gen) * 2 - 1) * 3.1416
+        sync = torch.cuda.synchronize if pos.is_cuda else (lambda: None)
 
-            def render(pos=pos, heading=heading, renderer=renderer, sync=sync):
-                renderer.render(pos, heading)
-                sync()
+        def render(pos=pos, heading=heading, renderer=renderer, sync=sync):
+            renderer.render(pos, heading)
+            sync()
 
-            sec = median_seconds(render, args.repeats)
-            rows.append({"what": f"render ({mode})", "B": batch, "median_ms": sec * 1e3,
-                         "frames_per_s": batch / sec})  # fmt: skip
+        sec = median_seconds(render, args.repeats)
+        rows.append({"what": "PanoramaRenderer.render", "B": batch, "median_ms": sec * 1e3,
+                     "frames_per_s": batch / sec})  # fmt: skip
     for batch in args.batches:
         env = RatLabEnv(batch_size=batch, device=args.device)
         td = env.reset()

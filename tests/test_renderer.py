@@ -146,5 +146,7 @@ def test_cuda_matches_cpu() -> None:
 
 
 def test_pose_outside_the_arena_is_rejected(flat_boxes) -> None:
-    with pytest.raises(ValueError, match=r"outside the arena or inside an obstacle: \[\[22.0, 20.0\]\]"):
+    with pytest.raises(
+        ValueError, match=r"outside the arena or inside an obstacle: \[\[22.0, 20.0\]\]"
+    ):
         flat_boxes.render(torch.tensor([[30.0, 5.0], [22.0, 20.0]]), torch.zeros(2))

@@ -33,8 +33,6 @@ class PanoramaRenderer:
         texture_seed: seed of the procedural textures.
         texels_per_unit: wall texture resolution in texels per world unit.
         floor_texels_per_unit: floor texture resolution in texels per world unit.
-        compile: run the per-pixel work through ``torch.compile`` (one fused kernel: several
-            times faster for large batches after a one-off compilation of ~30 s per batch size).
     """
 
     def __init__(
@@ -48,7 +46,6 @@ class PanoramaRenderer:
         texture_seed: int = 0,
         texels_per_unit: float = 6.4,
         floor_texels_per_unit: float = 4.0,
-        compile: bool = False,
     ) -> None:
         if not 0 < camera_height < world.wall_height:
             raise ValueError(
@@ -101,8 +98,6 @@ class PanoramaRenderer:
         offsets = torch.tensor(
             [self.atlas.offsets[m] for m in MATERIALS], dtype=torch.float32, device=dev
         )
-        self.compiled = bool(compile)
-        self._frames = torch.compile(self._frames_eager) if compile else self._frames_eager
         self._seg_offset = offsets[world.seg_material]  # [S]
         self._wall_shape = self.atlas.shapes[MATERIALS[0]]
         for m in MATERIALS:
@@ -201,9 +196,6 @@ class PanoramaRenderer:
         if not bool(free.all()):
             bad = pos[~free][:4].tolist()
             raise ValueError(f"cannot render from outside the arena or inside an obstacle: {bad}")
-        return self._frames(pos, heading)
-
-    def _frames_eager(self, pos: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
         idx = self.texel_index(pos, heading)
         flat = idx.reshape(-1).to(torch.int32)
         return self.atlas.table.index_select(0, flat).view(*idx.shape, 3)

@@ -1,1 +1,18 @@
 """Reusable numerical modules: SFA, ICA, GWR (usable outside the pipeline)."""
+
+from navhrl.modules.gwr import GWR
+from navhrl.modules.hierarchical_sfa import RATLAB_LAYERS, HierarchicalSFA, LayerSpec
+from navhrl.modules.ica import ICA, amari_index
+from navhrl.modules.quadratic import QuadraticExpansion
+from navhrl.modules.sfa import SFA
+
+__all__ = [
+    "GWR",
+    "ICA",
+    "RATLAB_LAYERS",
+    "SFA",
+    "HierarchicalSFA",
+    "LayerSpec",
+    "QuadraticExpansion",
+    "amari_index",
+]

@@ -1,0 +1,71 @@
+"""TorchRL transforms that run navhrl's modules on an environment's observations.
+
+``RatLabEnv -> EncoderTransform(place-cell network, "pixels" -> "place_cells")
+-> EncoderTransform(HD-cell network, "pixels" -> "hd_cells")`` gives an env whose observations
+carry the cell activities (Section 4.1); a map transform adds ``pc_node`` (Section 4.2).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import Transform
+
+__all__ = ["EncoderTransform"]
+
+
+class EncoderTransform(Transform):
+    """Apply a trained module to one observation key and write its output under another.
+
+    Args:
+        module: maps ``[..., *in_shape] -> [..., out_dim]`` (e.g. :class:`HierarchicalSFA`); it
+            must be trained (``module.is_trained``) before the env is stepped.
+        in_key: the observation it reads (``"pixels"``).
+        out_key: the observation it adds (``"place_cells"``, ``"hd_cells"``).
+        out_dim: output size; defaults to ``module.output_dim``.
+        batch_size: frames per forward call, bounding memory for large env batches.
+    """
+
+    def __init__(
+        self,
+        module: nn.Module,
+        in_key: str = "pixels",
+        out_key: str = "place_cells",
+        out_dim: int | None = None,
+        batch_size: int = 1024,
+    ) -> None:
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        self.module = module
+        self.out_dim = int(out_dim if out_dim is not None else module.output_dim)
+        self.batch_size = int(batch_size)
+
+    def _check_trained(self) -> None:
+        if not getattr(self.module, "is_trained", True):
+            raise RuntimeError(
+                f"{type(self.module).__name__} for {self.out_keys[0]!r} is not trained: fit it "
+                "(or load a checkpoint) before using it in an env"
+            )
+
+    @torch.no_grad()
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        self._check_trained()
+        lead = obs.shape[:-3]
+        flat = obs.reshape(-1, *obs.shape[-3:])
+        parts = [
+            self.module(flat[i : i + self.batch_size]) for i in range(0, len(flat), self.batch_size)
+        ]
+        out = torch.cat(parts) if parts else flat.new_zeros(0, self.out_dim, dtype=torch.float32)
+        return out.to(torch.float32).reshape(*lead, self.out_dim)
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        in_spec = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=(*observation_spec.shape, self.out_dim),
+            dtype=torch.float32,
+            device=in_spec.device,
+        )
+        return observation_spec
