@@ -4,6 +4,8 @@ defaults:
   - navhrl_schema          # typed schema (navhrl/config.py): typos in keys are errors
   - world: two_boxes       # layout of the arena (conf/world/*.yaml)
   - explore: paper         # exploration dataset (Section 5.2: 8000 turning + 10000 forward frames)
+  - encoder: ratlab        # place/HD-cell networks: hierarchical SFA + ICA (Section 4.1)
+  - map: paper             # PC-GWR (14 nodes) and HD-GWR (36 nodes) topological maps (Section 4.2)
   - _self_
   - optional debug: null   # `debug=smoke` shrinks every stage for a quick end-to-end run
 

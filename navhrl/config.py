@@ -16,9 +16,13 @@ from omegaconf import MISSING
 from navhrl.envs.layouts import LAYOUTS, Layout
 
 __all__ = [
+    "AnalysisConfig",
     "CameraConfig",
+    "EncoderConfig",
     "EnvConfig",
     "ExploreConfig",
+    "GWRConfig",
+    "MapConfig",
     "NavhrlConfig",
     "WorldConfig",
     "layout_from_config",
@@ -79,6 +83,55 @@ class ExploreConfig:
 
 
 @dataclass
+class AnalysisConfig:
+    spacing: float = 2.0
+    headings: int = 36
+    clearance: float = 2.0
+    cells_shown: int = 9
+
+
+@dataclass
+class EncoderConfig:
+    layers: Any = None
+    noise_var: float = 0.05
+    use_ica: bool = True
+    ica: Any = None
+    rank_tol: float = 1e-8
+    chunk_size: int = 64
+    place_cells: int = 30
+    hd_cells: int = 50
+    baseline: bool = True
+    baseline_cells: int = 30
+    seed: int = 0
+    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
+
+
+@dataclass
+class GWRConfig:
+    h_T: float = 0.1
+    eps_b: float = 0.1
+    eps_n: float = 0.01
+    tau_b: float = 0.3
+    tau_n: float = 0.1
+    alpha: float = 1.05
+    h_0: float = 1.0
+    S: float = 1.0
+    a_max: int = 100
+    max_epochs: int = 5
+    activity: str = "paper"
+
+
+@dataclass
+class MapConfig:
+    nodes: int = 14
+    hd_nodes: int = 36
+    max_fits: int = 40
+    subsample: int = 2
+    seed: int = 0
+    gwr: GWRConfig = field(default_factory=GWRConfig)
+
+
+@dataclass
 class PathsConfig:
     cache_dir: str = "outputs/cache"
 
@@ -93,6 +146,8 @@ class NavhrlConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     explore: ExploreConfig = MISSING
+    encoder: EncoderConfig = MISSING
+    map: MapConfig = MISSING
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 

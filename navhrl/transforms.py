@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torchrl.data import Composite, Unbounded
+from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-__all__ = ["EncoderTransform"]
+__all__ = ["EncoderTransform", "MapTransform"]
 
 
 class EncoderTransform(Transform):
@@ -67,5 +67,35 @@ class EncoderTransform(Transform):
             shape=(*observation_spec.shape, self.out_dim),
             dtype=torch.float32,
             device=in_spec.device,
+        )
+        return observation_spec
+
+
+class MapTransform(Transform):
+    """Add the best-matching node of a topological map (a fitted :class:`GWR`) to observations.
+
+    ``place_cells -> pc_node`` is self-localization, ``hd_cells -> hd_node`` orientation
+    detection (Section 4.2). The node is an int64 index in ``[0, gwr.n_nodes)``.
+    """
+
+    def __init__(
+        self, gwr: nn.Module, in_key: str = "place_cells", out_key: str = "pc_node"
+    ) -> None:
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        self.gwr = gwr
+
+    @torch.no_grad()
+    def _apply_transform(self, cells: torch.Tensor) -> torch.Tensor:
+        if not getattr(self.gwr, "is_fitted", True):
+            raise RuntimeError(f"the map for {self.out_keys[0]!r} is not fitted")
+        return self.gwr(cells)
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        device = observation_spec[self.in_keys[0]].device
+        observation_spec[self.out_keys[0]] = Categorical(
+            n=int(self.gwr.n_nodes), shape=observation_spec.shape, dtype=torch.int64, device=device
         )
         return observation_spec

@@ -81,3 +81,26 @@ def test_main_job_smoke_run(tmp_path) -> None:
         assert summary["cache_hit"] == (run == "second")
         cfg = OmegaConf.load(out / ".hydra" / "config.yaml")
         assert cfg.explore.turning_frames == 200
+
+
+def test_cells_and_maps_stages_smoke_run(tmp_path) -> None:
+    """`navhrl stage=maps debug=smoke` trains the cell networks once, fits both maps, and writes
+    Figures 5-7 with their metrics; the cells stage afterwards reuses the cached networks."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    base = [sys.executable, "-m", "navhrl.cli", "debug=smoke", f"paths.cache_dir={tmp_path}/cache"]
+    maps_dir, cells_dir = tmp_path / "maps", tmp_path / "cells"
+    subprocess.run([*base, "stage=maps", f"hydra.run.dir={maps_dir}"], check=True, env=env,
+                   capture_output=True)  # fmt: skip
+    summary = json.loads((maps_dir / "summary.json").read_text())
+    assert summary["metrics"]["pc_gwr"]["nodes"] == 6
+    assert summary["metrics"]["hd_gwr"]["nodes"] == 8
+    assert (maps_dir / "figure7.png").stat().st_size > 10_000
+    subprocess.run([*base, "stage=cells", f"hydra.run.dir={cells_dir}"], check=True, env=env,
+                   capture_output=True)  # fmt: skip
+    summary = json.loads((cells_dir / "summary.json").read_text())
+    assert summary["training"] == {}  # loaded from the cache, not retrained
+    for name in ("place_cells", "hd_cells", "baseline"):
+        assert (
+            0 < summary["metrics"][name]["H_dir_median"] <= summary["metrics"]["H_dir_max"] + 1e-6
+        )
+    assert (cells_dir / "figure5.png").is_file() and (cells_dir / "figure6.png").is_file()

@@ -1,7 +1,7 @@
 # Phase-separated exploration (Section 4.1 / 5.2).
 turning_frames: 8000        # frames of rotations on the spot -> place-cell network (paper: 8000)
 forward_frames: 10000       # frames of forward runs -> head-direction network (paper: 10000)
-random_walk_frames: 0       # plain RatLab walk for the baseline of Figure 6a (0: skip)
+random_walk_frames: 8000    # plain RatLab walk for the baseline of Figure 6a (0: skip)
 robots: 64                  # explorers rendered in parallel (does not change the statistics)
 seed: 0                     # same seed, same frames
 speed: 0.4                  # distance per frame while moving

@@ -1,0 +1,22 @@
+# Place- and head-direction-cell networks (Section 4.1, Figure 1; RatLab's hierarchical SFA).
+# Layer geometry as (width, height) pairs over the 320 x 40 x 3 panorama.
+layers:
+  - {grid: [63, 9], field: [10, 8], stride: [5, 4], sfa_dim: 32, output_dim: 32}  # layer 1
+  - {grid: [8, 2], field: [14, 6], stride: [7, 3], sfa_dim: 32, output_dim: 32}   # layer 2
+  - {grid: [1, 1], field: [8, 2], sfa_dim: 32}        # layer 3: one node (outputs = cells)
+noise_var: 0.05            # additive noise before each node's second SFA, training only
+use_ica: true              # sparse-coding ICA layer on top (paper: MDP's CuBICA; here FastICA)
+ica: {nonlinearity: logcosh, max_iter: 1000, tol: 1.0e-4}
+rank_tol: 1.0e-8           # near-null directions dropped before whitening (relative eigenvalue)
+chunk_size: 64             # frames per streamed training chunk (bounds memory)
+place_cells: 30            # outputs of the place-cell network (paper: 30)
+hd_cells: 50               # outputs of the head-direction network (paper: 50)
+baseline: true             # also train the Figure 6a baseline on a plain RatLab walk
+baseline_cells: 30         # its number of outputs
+seed: 0                    # training noise and ICA initialisation
+# analysis grid for firing maps (Figure 5) and entropies (Eq. 8)
+analysis:
+  spacing: 2.0             # grid step between positions
+  headings: 36             # directions per position (10 deg steps)
+  clearance: 2.0           # positions at least this far from walls and obstacles
+  cells_shown: 9           # cells per type in Figure 5

@@ -1,0 +1,19 @@
+# Topological maps (Section 4.2 / 5.3): GWR networks over the cell activities.
+nodes: 14                  # PC-GWR size: the number of subgoals (paper: 14; ablation: 6 / 30)
+hd_nodes: 36               # HD-GWR size (paper: 36, i.e. 10 deg steps)
+max_fits: 40               # budget of the search over a_T that hits a map size exactly
+subsample: 2               # feed every n-th exploration frame (consecutive frames are near copies)
+seed: 0                    # GWR initial nodes and sample order
+# GWR constants (Marsland et al. 2002; Section 3.3). a_T is chosen by the size search.
+gwr:
+  h_T: 0.1                 # firing threshold: insert only at well-trained (habituated) winners
+  eps_b: 0.1               # winner learning rate
+  eps_n: 0.01              # neighbour learning rate
+  tau_b: 0.3               # habituation rate of the winner
+  tau_n: 0.1               # habituation rate of its neighbours
+  alpha: 1.05              # habituation constant
+  h_0: 1.0                 # initial firing counter
+  S: 1.0                   # stimulus strength
+  a_max: 100               # edges older than this are removed
+  max_epochs: 5            # passes over the data
+  activity: paper          # exp(-||x - w|| / (2 delta^2)); see navhrl/modules/gwr.py

@@ -1,0 +1,112 @@
+"""What do the topological maps know about the arena? (Section 4.2 / 5.3, Figure 7)
+
+Self-localization: the best-matching PC-GWR node of a place-cell vector; each node's region is
+the set of true positions it wins. Orientation detection: the best-matching HD-GWR node; each
+node's preferred heading is the circular mean of the headings it wins.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from navhrl.envs.world import World
+
+__all__ = [
+    "node_regions",
+    "localization_error",
+    "preferred_headings",
+    "orientation_error",
+    "edge_geometry",
+    "classical_mds",
+]
+
+
+def node_regions(
+    nodes: torch.Tensor, positions: torch.Tensor, n_nodes: int
+) -> dict[str, torch.Tensor]:
+    """Centroid ``[N, 2]``, spread (RMS distance to the centroid) ``[N]`` and count ``[N]`` of the
+    true positions each node wins (NaN for a node that wins nothing)."""
+    count = torch.bincount(nodes, minlength=n_nodes).double()
+    total = torch.zeros(n_nodes, 2, dtype=torch.float64).index_add_(0, nodes, positions.double())
+    centroid = total / count[:, None]
+    sq = ((positions.double() - centroid[nodes]) ** 2).sum(-1)
+    spread = (torch.zeros(n_nodes, dtype=torch.float64).index_add_(0, nodes, sq) / count).sqrt()
+    return {"centroid": centroid.float(), "spread": spread.float(), "count": count.long()}
+
+
+def localization_error(
+    nodes: torch.Tensor, positions: torch.Tensor, centroid: torch.Tensor
+) -> torch.Tensor:
+    """Distance between each true position and the centroid of its best-matching node."""
+    return (positions - centroid[nodes]).norm(dim=-1)
+
+
+def preferred_headings(nodes: torch.Tensor, headings: torch.Tensor, n_nodes: int) -> torch.Tensor:
+    """Circular mean of the headings (radians) each node wins; NaN for a node that wins none."""
+    s = torch.zeros(n_nodes, dtype=torch.float64).index_add_(0, nodes, torch.sin(headings).double())
+    c = torch.zeros(n_nodes, dtype=torch.float64).index_add_(0, nodes, torch.cos(headings).double())
+    count = torch.bincount(nodes, minlength=n_nodes)
+    pref = torch.atan2(s, c).float()
+    return torch.where(count > 0, pref, torch.full_like(pref, float("nan")))
+
+
+def orientation_error(
+    nodes: torch.Tensor, headings: torch.Tensor, preferred: torch.Tensor
+) -> torch.Tensor:
+    """Absolute angular difference (radians) between each heading and its node's preference."""
+    diff = torch.remainder(headings - preferred[nodes] + math.pi, 2 * math.pi) - math.pi
+    return diff.abs()
+
+
+def edge_geometry(
+    edges: torch.Tensor, centroid: torch.Tensor, world: World, samples: int = 200
+) -> dict[str, float]:
+    """How the map's edges relate to the arena.
+
+    ``through_obstacle``: fraction of edges whose straight line between node centroids crosses an
+    obstacle or leaves the arena. ``mean_length`` vs ``mean_nearest``: mean edge length compared
+    to the mean distance of each node's centroid to its nearest other centroid (edges between
+    spatially adjacent regions are about as long as the nearest-neighbour distance).
+    ``adjacent``: fraction of edges that join each node to one of its 4 spatially nearest nodes.
+    """
+    ok = torch.isfinite(centroid).all(-1)
+    valid = ok[edges[:, 0]] & ok[edges[:, 1]] if len(edges) else torch.zeros(0, dtype=torch.bool)
+    e = edges[valid]
+    if len(e) == 0:
+        return {"edges": 0, "through_obstacle": float("nan"), "mean_length": float("nan"),
+                "mean_nearest": float("nan"), "adjacent": float("nan")}  # fmt: skip
+    t = torch.linspace(0, 1, samples)[None, :, None]
+    a, b = centroid[e[:, 0]][:, None, :], centroid[e[:, 1]][:, None, :]
+    line = a + (b - a) * t  # [E, samples, 2]
+    blocked = ~world.is_free(line.reshape(-1, 2)).reshape(len(e), samples).all(-1)
+    c = centroid[ok]
+    dist = torch.cdist(c, c)
+    dist.fill_diagonal_(float("inf"))
+    idx = torch.full((len(centroid),), -1, dtype=torch.long)
+    idx[ok] = torch.arange(int(ok.sum()))
+    k = min(4, len(c) - 1)
+    near = dist.topk(k, largest=False).indices
+    i, j = idx[e[:, 0]], idx[e[:, 1]]
+    adjacent = (near[i] == j[:, None]).any(-1) | (near[j] == i[:, None]).any(-1)
+    return {
+        "edges": len(e),
+        "through_obstacle": float(blocked.float().mean()),
+        "mean_length": float((b - a).norm(dim=-1).mean()),
+        "mean_nearest": float(dist.min(-1).values.mean()),
+        "adjacent": float(adjacent.float().mean()),
+    }
+
+
+def classical_mds(points: torch.Tensor, dim: int = 2) -> torch.Tensor:
+    """Classical (Torgerson) multidimensional scaling of ``points [N, D]`` to ``[N, dim]``
+    (the projection used for Figure 7): eigenvectors of the double-centred squared distances."""
+    x = points.double()
+    d2 = torch.cdist(x, x) ** 2
+    n = len(x)
+    j = torch.eye(n, dtype=x.dtype) - 1.0 / n
+    b = -0.5 * j @ d2 @ j
+    vals, vecs = torch.linalg.eigh(b)
+    order = vals.argsort(descending=True)[:dim]
+    return (vecs[:, order] * vals[order].clamp(min=0).sqrt()).float()

@@ -1,0 +1,169 @@
+"""Stage ``cells``: train the place-cell, head-direction-cell and baseline networks and analyse
+them (Section 4.1 / 5.2: Figure 5, Figure 6, Eq. 8)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from safetensors.torch import save_file
+from tensordict import TensorDict
+
+from navhrl.cell_analysis import entropies, knn_decoding_error, pose_grid, probe, separation
+from navhrl.checkpoints import load_module, save_module
+from navhrl.io import write_json
+from navhrl.modules import HierarchicalSFA
+from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
+from navhrl.viz import save_figure
+from navhrl.viz_cells import figure5, figure6
+
+__all__ = ["NETWORKS", "cells_stage", "make_encoder", "trained_encoders"]
+
+log = logging.getLogger(__name__)
+
+#: network name -> (training split, config key of its number of cells)
+NETWORKS = {
+    "place_cells": ("turning", "place_cells"),
+    "hd_cells": ("forward", "hd_cells"),
+    "baseline": ("random_walk", "baseline_cells"),
+}
+
+
+def make_encoder(
+    enc: DictConfig, output_dim: int, image_shape: tuple[int, int, int]
+) -> HierarchicalSFA:
+    """An untrained hierarchical SFA network from the ``encoder`` config group."""
+    return HierarchicalSFA(
+        output_dim,
+        image_shape=image_shape,
+        layers=OmegaConf.to_container(enc.layers, resolve=True),
+        noise_var=enc.noise_var,
+        use_ica=enc.use_ica,
+        ica=OmegaConf.to_container(enc.ica, resolve=True),
+        rank_tol=enc.rank_tol,
+        chunk_size=enc.chunk_size,
+        seed=enc.seed,
+    )
+
+
+def _sequences(split: TensorDict) -> list[torch.Tensor]:
+    """The split's frames cut at segment boundaries (segments shorter than 2 frames dropped)."""
+    _, counts = torch.unique_consecutive(split["segment"], return_counts=True)
+    seqs = torch.split(split["pixels"], counts.tolist())
+    return [s for s in seqs if s.shape[0] >= 2]
+
+
+def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[str, Any], Path]:
+    """The stage's networks, trained once per config and cached as safetensors checkpoints."""
+    splits, _, _ = exploration_dataset(cfg)
+    key = cache_key(cfg, "world", "camera", "explore", "encoder")
+    folder = Path(cfg.paths.cache_dir) / "encoders" / f"{cfg.world.layout}-{key}"
+    c = cfg.camera
+    image_shape = (c.height, c.width, 3)
+    nets, timings = {}, {}
+    for name, (split_name, dim_key) in NETWORKS.items():
+        if name == "baseline" and not cfg.encoder.baseline:
+            continue
+        if split_name not in splits:
+            raise ValueError(
+                f"network {name!r} trains on the {split_name!r} frames, but the exploration "
+                f"dataset has none (set explore.{split_name}_frames > 0)"
+            )
+        dim = int(cfg.encoder[dim_key])
+        net = make_encoder(cfg.encoder, dim, image_shape).to(cfg.device)
+        path = folder / f"{name}.safetensors"
+        meta = {"kind": name, "output_dim": dim, "image_shape": list(image_shape)}
+        if path.is_file():
+            nets[name] = load_module(net, path, expect=meta)
+            log.info("loaded %s from %s", name, path)
+            continue
+        seqs = _sequences(splits[split_name])
+        n_frames = sum(s.shape[0] for s in seqs)
+        log.info(
+            "training %s on %d %s frames (%d sequences)", name, n_frames, split_name, len(seqs)
+        )
+        start = time.perf_counter()
+        net.fit(seqs)
+        seconds = time.perf_counter() - start
+        timings[name] = {
+            "frames": n_frames,
+            "seconds": seconds,
+            "ms_per_frame": 1e3 * seconds / n_frames,
+        }
+        save_module(net, path, {**meta, "frames": n_frames, "train_seconds": seconds})
+        nets[name] = net
+        log.info(
+            "trained %s in %.0f s (%.1f ms/frame) -> %s",
+            name,
+            seconds,
+            timings[name]["ms_per_frame"],
+            path,
+        )
+    return nets, timings, folder
+
+
+def cells_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """Train (or load) the networks, probe them on a pose grid, write Figures 5 and 6."""
+    nets, timings, folder = trained_encoders(cfg)
+    renderer = make_renderer(cfg)
+    a = cfg.encoder.analysis
+    grid = pose_grid(renderer.world, a.spacing, a.headings, a.clearance)
+    activity = probe(nets, renderer, grid, progress=cfg.progress)
+    save_file(
+        {k: v.contiguous() for k, v in activity.items()}, str(run_dir / "cell_activity.safetensors")
+    )
+    n_pos, n_dir = len(grid.positions), len(grid.headings)
+    pos = grid.positions[:, None, :].expand(n_pos, n_dir, 2).reshape(-1, 2)
+    heading = grid.headings[None, :].expand(n_pos, n_dir).reshape(-1)
+    metrics: dict[str, Any] = {"grid": {"positions": n_pos, "headings": n_dir}}
+    ent = {}
+    for name, act in activity.items():
+        h_dir, h_pos = entropies(act)
+        ent[name] = (h_dir, h_pos)
+        flat = act.reshape(n_pos * n_dir, -1)
+        metrics[name] = {
+            "H_dir_median": float(h_dir.median()),
+            "H_pos_median": float(h_pos.median()),
+            "position_error_knn": knn_decoding_error(flat, pos),
+            "heading_error_deg_knn": float(torch.rad2deg(torch.tensor(
+                knn_decoding_error(flat, heading, circular=True)))),
+        }  # fmt: skip
+    metrics["H_dir_max"] = float(torch.log(torch.tensor(float(n_dir))))
+    metrics["H_pos_max"] = float(torch.log(torch.tensor(float(n_pos))))
+    if "place_cells" in ent and "hd_cells" in ent:
+        metrics["separation"] = {
+            "place_H_dir_above_all_hd": separation(ent["place_cells"][0], ent["hd_cells"][0]),
+            "hd_H_pos_above_all_place": separation(ent["hd_cells"][1], ent["place_cells"][1]),
+        }
+    gen = torch.Generator().manual_seed(cfg.seed)
+    shown = {}
+    for name in ("place_cells", "hd_cells"):
+        if name in activity:
+            k = min(int(a.cells_shown), activity[name].shape[-1])
+            shown[name] = sorted(
+                torch.randperm(activity[name].shape[-1], generator=gen)[:k].tolist()
+            )
+    save_figure(
+        figure5({n: activity[n] for n in shown}, grid, renderer.world, shown),
+        run_dir / "figure5.png",
+    )
+    panels = {
+        "phase-separated SFA (ours)": {n: ent[n] for n in ("place_cells", "hd_cells") if n in ent}
+    }
+    if "baseline" in ent:
+        panels = {"standard SFA (one RatLab walk)": {"cells": ent["baseline"]}, **panels}
+    save_figure(figure6(panels), run_dir / "figure6.png")
+    summary = {
+        "stage": "cells",
+        "encoders": str(folder),
+        "training": timings,
+        "metrics": metrics,
+        "figures": ["figure5.png", "figure6.png"],
+    }
+    write_json(run_dir / "summary.json", summary)
+    log.info("cells: %s", metrics)
+    return summary

@@ -1,0 +1,74 @@
+"""Helpers shared by the stages: the world from the config, cache keys, the cached dataset."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from navhrl.collectors.exploration import (
+    FORMAT_VERSION,
+    ExplorationSpec,
+    collect_exploration,
+    load_dataset,
+    save_dataset,
+)
+from navhrl.config import layout_from_config
+from navhrl.envs.renderer import PanoramaRenderer
+from navhrl.envs.world import World
+
+__all__ = ["make_renderer", "cache_key", "exploration_dataset"]
+
+log = logging.getLogger(__name__)
+
+
+def make_renderer(cfg: DictConfig) -> PanoramaRenderer:
+    """World + camera from the ``world`` and ``camera`` config groups."""
+    world = World(layout_from_config(cfg.world), cfg.world.wall_height, device=cfg.device)
+    return PanoramaRenderer(world, **OmegaConf.to_container(cfg.camera, resolve=True))
+
+
+def cache_key(cfg: DictConfig, *groups: str) -> str:
+    """A short hash of the config groups that determine a cached artefact."""
+    payload = {g: OmegaConf.to_container(cfg[g], resolve=True) for g in groups}
+    payload["format_version"] = FORMAT_VERSION
+    text = json.dumps(payload, sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def exploration_dataset(cfg: DictConfig) -> tuple[dict, dict, Path]:
+    """The exploration dataset for this config: loaded from the cache if it was rendered before,
+    otherwise rendered and cached (``paths.cache_dir/exploration/<layout>-<hash>``)."""
+    key = cache_key(cfg, "world", "camera", "explore")
+    root = Path(cfg.paths.cache_dir) / "exploration" / f"{cfg.world.layout}-{key}"
+    if (root / "dataset.json").is_file():
+        splits, info = load_dataset(root)
+        log.info("exploration dataset loaded from cache: %s", root)
+        return splits, {**info, "cache_hit": True}, root
+    renderer = make_renderer(cfg)
+    spec = ExplorationSpec(**OmegaConf.to_container(cfg.explore, resolve=True))
+    start = time.perf_counter()
+    splits = collect_exploration(renderer, spec, progress=cfg.progress)
+    elapsed = time.perf_counter() - start
+    frames = sum(td.shape[0] for td in splits.values())
+    meta = {
+        "config": {
+            g: OmegaConf.to_container(cfg[g], resolve=True) for g in ("world", "camera", "explore")
+        },
+        "collect_seconds": elapsed,
+        "frames_per_second": frames / elapsed,
+    }
+    save_dataset(splits, root, meta)
+    splits, info = load_dataset(root)
+    log.info(
+        "rendered %d frames in %.1f s (%.0f frames/s) -> %s",
+        frames,
+        elapsed,
+        frames / elapsed,
+        root,
+    )
+    return splits, {**info, "cache_hit": False}, root

@@ -1,0 +1,148 @@
+"""Stage ``maps``: PC-GWR and HD-GWR topological maps over the learned cells, and how well they
+localize the robot and detect its orientation (Section 4.2 / 5.3, Figure 7)."""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from safetensors.torch import load_file, save_file
+
+from navhrl.cell_analysis import encode_frames, pose_grid, probe
+from navhrl.checkpoints import load_module, save_module
+from navhrl.io import write_json
+from navhrl.map_analysis import (
+    edge_geometry,
+    localization_error,
+    node_regions,
+    orientation_error,
+    preferred_headings,
+)
+from navhrl.modules import GWR
+from navhrl.stages.cells import trained_encoders
+from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
+from navhrl.viz import save_figure
+from navhrl.viz_maps import figure7
+
+__all__ = ["maps_stage", "trained_maps"]
+
+log = logging.getLogger(__name__)
+
+
+def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tensor]:
+    """Cell activities along the exploration trajectories (cached): PC-GWR learns from the place
+    cells of all exploration frames, HD-GWR from the HD cells of the forward runs (all headings)."""
+    path = folder / "map_data.safetensors"
+    if path.is_file():
+        return load_file(str(path))
+    splits, _, _ = exploration_dataset(cfg)
+    step = int(cfg.map.subsample)
+    trajectory = [splits[k] for k in ("turning", "forward") if k in splits]
+    pixels = torch.cat([td["pixels"][::step] for td in trajectory])
+    pose = torch.cat([td["pose"][::step] for td in trajectory])
+    fwd = splits["forward"]
+    data = {
+        "pc_cells": encode_frames(nets["place_cells"], pixels),
+        "pc_pose": pose,
+        "hd_cells": encode_frames(nets["hd_cells"], fwd["pixels"][::step]),
+        "hd_pose": fwd["pose"][::step].clone(),
+    }
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file({k: v.contiguous() for k, v in data.items()}, str(tmp))
+    tmp.replace(path)
+    return data
+
+
+def trained_maps(cfg: DictConfig) -> tuple[dict[str, GWR], dict[str, torch.Tensor], Path]:
+    """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached."""
+    nets, _, _ = trained_encoders(cfg)
+    key = cache_key(cfg, "world", "camera", "explore", "encoder", "map")
+    folder = Path(cfg.paths.cache_dir) / "maps" / f"{cfg.world.layout}-{key}"
+    data = _map_data(cfg, nets, folder)
+    gwr_kwargs = {**OmegaConf.to_container(cfg.map.gwr, resolve=True), "seed": int(cfg.map.seed)}
+    maps = {}
+    for name, cells, size in (
+        ("pc_gwr", data["pc_cells"], int(cfg.map.nodes)),
+        ("hd_gwr", data["hd_cells"], int(cfg.map.hd_nodes)),
+    ):
+        path = folder / f"{name}.safetensors"
+        meta = {"kind": name, "n_nodes": size, "dim": int(cells.shape[-1])}
+        if path.is_file():
+            maps[name] = load_module(GWR(), path, expect=meta)
+            continue
+        log.info("fitting %s with %d nodes on %d samples", name, size, len(cells))
+        gwr = GWR.fit_to_size(cells, size, max_fits=int(cfg.map.max_fits), **gwr_kwargs)
+        save_module(gwr, path, {**meta, "a_T": gwr.config()["a_T"], "search": gwr.search})
+        maps[name] = gwr
+    return maps, data, folder
+
+
+def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """Fit (or load) the maps, measure localization and orientation on held-out poses, Figure 7."""
+    maps, data, folder = trained_maps(cfg)
+    nets, _, _ = trained_encoders(cfg)
+    pc, hd = maps["pc_gwr"], maps["hd_gwr"]
+    renderer = make_renderer(cfg)
+    world = renderer.world
+    # regions and preferred headings from the training data
+    train_nodes = pc(data["pc_cells"])
+    regions = node_regions(train_nodes, data["pc_pose"][:, :2], pc.n_nodes)
+    preferred = preferred_headings(hd(data["hd_cells"]), data["hd_pose"][:, 2], hd.n_nodes)
+    # held-out poses: the analysis grid (positions and headings not in the exploration)
+    a = cfg.encoder.analysis
+    grid = pose_grid(world, a.spacing, a.headings, a.clearance)
+    act = probe({k: nets[k] for k in ("place_cells", "hd_cells")}, renderer, grid, cfg.progress)
+    n_pos, n_dir = len(grid.positions), len(grid.headings)
+    pos = grid.positions[:, None, :].expand(n_pos, n_dir, 2).reshape(-1, 2)
+    heading = grid.headings[None, :].expand(n_pos, n_dir).reshape(-1)
+    pc_test = pc(act["place_cells"].reshape(n_pos * n_dir, -1))
+    hd_test = hd(act["hd_cells"].reshape(n_pos * n_dir, -1))
+    loc_err = localization_error(pc_test, pos, regions["centroid"])
+    chance = (pos - data["pc_pose"][:, :2].mean(0)).norm(dim=-1)
+    ori_err = torch.rad2deg(orientation_error(hd_test, heading, preferred))
+    hd_edges = hd.edges
+    degree = torch.bincount(hd_edges.reshape(-1), minlength=hd.n_nodes)
+    pref_gap = torch.rad2deg(
+        orientation_error(hd_edges[:, 0], preferred[hd_edges[:, 1]], preferred)
+    )
+    metrics = {
+        "pc_gwr": {
+            "nodes": pc.n_nodes,
+            "a_T": pc.config()["a_T"],
+            "localization_error_median": float(loc_err.median()),
+            "localization_error_mean": float(loc_err.mean()),
+            "localization_error_p90": float(loc_err.quantile(0.9)),
+            "chance_error_median": float(chance.median()),
+            "region_spread_median": float(regions["spread"].nanmedian()),
+            "edges": edge_geometry(pc.edges, regions["centroid"], world),
+        },
+        "hd_gwr": {
+            "nodes": hd.n_nodes,
+            "a_T": hd.config()["a_T"],
+            "orientation_error_deg_median": float(ori_err.nanmedian()),
+            "orientation_error_deg_p90": float(ori_err.nanquantile(0.9)),
+            "frames_at_nodes_without_preference": float(ori_err.isnan().float().mean()),
+            "edges": len(hd_edges),
+            "degree_2_fraction": float((degree == 2).float().mean()),
+            "edge_heading_gap_deg_median": float(pref_gap.nanmedian()) if len(hd_edges) else 0.0,
+        },
+        "held_out": {"positions": n_pos, "headings": n_dir},
+    }
+    start = torch.tensor(world.layout.start, dtype=torch.float32)
+    pose = (float(start[0]), float(start[1]), math.radians(45.0))
+    view = renderer.render(start[None], torch.tensor([pose[2]]))
+    cells_now = nets["place_cells"](view)[0], nets["hd_cells"](view)[0]
+    train_pos = data["pc_pose"][:, :2]
+    fig = figure7(
+        pc, hd, world, regions["centroid"], train_pos, train_nodes, preferred, *cells_now, pose
+    )
+    save_figure(fig, run_dir / "figure7.png")
+    summary = {"stage": "maps", "maps": str(folder), "metrics": metrics, "figures": ["figure7.png"]}
+    write_json(run_dir / "summary.json", summary)
+    log.info("maps: %s", metrics)
+    return summary
