@@ -1,6 +1,6 @@
 """Hierarchical SFA (RatLab's network): matmul floor, training cost, inference, peak memory.
 
-    python -m benchmarks.bench_sfa [--frames 400] [--repeats 5]
+    python -m benchmarks.bench_sfa [--frames 400] [--repeats 5]   (from the repo root)
 
 Measures on this machine:
 
@@ -12,7 +12,8 @@ Measures on this machine:
    once per pass (``_fit_layer`` makes two passes over the frames, the ICA one more over all
    layers). Floor ms/frame = sum over matmul kinds of FLOPs per frame / measured rate;
 3. ``HierarchicalSFA(30).fit`` on ``--frames`` rendered frames (a phase-separated walk of one
-   robot in the default world), ms/frame and measured / floor (goal <= 1.5);
+   robot in the default world), ms/frame and measured / floor (goal <= 1.5); from the N and 2N
+   runs also the marginal ms/frame and the implied fixed cost per fit (the eigh solves);
 4. inference: ms/frame at a batch of 256, and ms for a single image;
 5. peak RSS of training in a subprocess (``ru_maxrss`` of the child, via ``os.wait4``) for N
    and 2N frames; the peak at 18,000 frames is extrapolated linearly from the two.
@@ -155,21 +156,6 @@ def matmul_rate(term: dict[str, Any], repeats: int) -> float:
     return flops / median_seconds(fn, repeats, warmup=1) / 1e9
 
 
-def solve_seconds(model: HierarchicalSFA) -> float:
-    """Fixed cost per fit: two ``eigh`` per SFA (input covariance, whitened derivative)."""
-    total, cache = 0.0, {}
-    for geo in model.geometry:
-        for d in (geo.patch_dim, QuadraticExpansion.output_dim_for(geo.spec.sfa_dim)):
-            if d not in cache:
-                x = torch.randn(4 * d, d, dtype=torch.float64)
-                a = x.T @ x / (4 * d)
-                start = time.perf_counter()
-                torch.linalg.eigh(a)
-                cache[d] = time.perf_counter() - start
-            total += 2 * cache[d]
-    return total
-
-
 # ------------------------------------------------------------- training child
 def child(n: int, state_path: str | None) -> None:
     frames = make_frames(n)
@@ -194,7 +180,10 @@ def run_child(n: int, state_path: str | None) -> dict[str, Any]:
     _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
-        raise RuntimeError(f"training child ({n} frames) failed with exit code {proc.returncode}")
+        raise RuntimeError(
+            f"training child ({n} frames) failed with exit code {proc.returncode} "
+            "(too few frames for the network's ranks? try more --frames)"
+        )
     result = json.loads(out.strip().splitlines()[-1])
     result["peak_kib"] = usage.ru_maxrss
     return result
@@ -207,7 +196,12 @@ def row(what: str, value: float, unit: str, goal: str = "", **extra: Any) -> dic
 
 def main() -> None:  # noqa: C901 - one linear report
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=400, help="training frames N (also 2N)")
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=400,
+        help="training frames N (also 2N); the network needs >= ~200",
+    )
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--_child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--_state", default=None, help=argparse.SUPPRESS)
@@ -245,11 +239,9 @@ def main() -> None:  # noqa: C901 - one linear report
     cov_flops = sum(t["flops"] for t in terms if t["kind"] == "cov")
     fwd_flops = sum(t["flops"] for t in terms if t["kind"] == "fwd")
     floor_ms = sum(t["ms_per_frame"] for t in terms)
-    solves_s = solve_seconds(model)
     rows.append(row("cov+dcov FLOPs per frame (all SFAs)", cov_flops / 1e9, "GFLOP"))
     rows.append(row("forward FLOPs per frame (fit passes)", fwd_flops / 1e9, "GFLOP"))
     rows.append(row("floor: train (sum FLOPs/rate)", floor_ms, "ms/frame"))
-    rows.append(row("fixed: eigh solves per fit", solves_s, "s"))
 
     # 3: measured training cost
     for r in runs:
@@ -263,11 +255,16 @@ def main() -> None:  # noqa: C901 - one linear report
             )
         )
     train_ms = runs[0]["ms_per_frame"]
-    floor_fixed_ms = floor_ms + solves_s / args.frames * 1e3
-    rows.append(
-        row("measured / floor", train_ms / floor_ms, "x", f"<= {GOALS['train_over_floor']}")
-    )
-    rows.append(row("measured / (floor + solves/N)", train_ms / floor_fixed_ms, "x"))
+    over = GOALS["train_over_floor"]
+    rows.append(row("measured / floor", train_ms / floor_ms, "x", f"<= {over}"))
+    marginal = None
+    if len(runs) == 2:  # fit_s = fixed + frames * marginal: separates the solves (eigh etc.)
+        n1, n2 = runs[0]["frames"], runs[1]["frames"]
+        marginal = (runs[1]["fit_s"] - runs[0]["fit_s"]) / (n2 - n1) * 1e3
+        fixed_s = runs[0]["fit_s"] - n1 * marginal / 1e3
+        rows.append(row(f"train marginal cost ({n1} -> {n2} frames)", marginal, "ms/frame"))
+        rows.append(row("train fixed cost per fit (solves, ICA; implied)", fixed_s, "s"))
+        rows.append(row("marginal / floor", marginal / floor_ms, "x", f"<= {over}"))
     rows.append(row("MDP train / measured (speed-up)", MDP["train_ms_per_frame"] / train_ms, "x"))
 
     # 4: inference
@@ -327,7 +324,8 @@ def main() -> None:  # noqa: C901 - one linear report
             )
         )
     for key, value in MDP.items():
-        rows.append(row(f"MDP reference: {key}", value, "ms"))
+        unit = "ms/frame" if key.endswith("per_frame") else "ms"
+        rows.append(row(f"MDP reference: {key}", value, unit))
 
     path = report("sfa", rows, ["what", "value", "unit", "goal"])
     data = json.loads(path.read_text())
@@ -342,7 +340,7 @@ def main() -> None:  # noqa: C901 - one linear report
                 "fit's passes (2 per layer through the layers below, 1 more for the ICA)",
                 "terms": terms,
                 "floor_ms_per_frame": floor_ms,
-                "solves_s": solves_s,
+                "marginal_ms_per_frame": marginal,
             },
             "training_runs": runs,
             "peak_mib_at_18000": {"value": peak_target, "how": how},
