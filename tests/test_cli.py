@@ -104,3 +104,13 @@ def test_cells_and_maps_stages_smoke_run(tmp_path) -> None:
             0 < summary["metrics"][name]["H_dir_median"] <= summary["metrics"]["H_dir_max"] + 1e-6
         )
     assert (cells_dir / "figure5.png").is_file() and (cells_dir / "figure6.png").is_file()
+
+
+def test_cache_key_ignores_analysis_settings() -> None:
+    from navhrl.stages.common import cache_key
+
+    base = cache_key(_compose(), "world", "camera", "explore", "encoder")
+    assert cache_key(_compose("encoder.analysis.spacing=7"), "world", "camera", "explore",
+                     "encoder") == base  # fmt: skip
+    assert cache_key(_compose("encoder.hd_cells=40"), "world", "camera", "explore",
+                     "encoder") != base  # fmt: skip

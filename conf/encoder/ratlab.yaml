@@ -18,5 +18,5 @@ seed: 0                    # training noise and ICA initialisation
 analysis:
   spacing: 2.0             # grid step between positions
   headings: 36             # directions per position (10 deg steps)
-  clearance: 2.0           # positions at least this far from walls and obstacles
+  clearance: ${explore.wall_offset}  # positions as far from walls as the explorer kept (5)
   cells_shown: 9           # cells per type in Figure 5

@@ -32,9 +32,17 @@ def make_renderer(cfg: DictConfig) -> PanoramaRenderer:
     return PanoramaRenderer(world, **OmegaConf.to_container(cfg.camera, resolve=True))
 
 
+#: config entries that never change a cached artefact (how results are analysed, not made)
+ANALYSIS_KEYS = ("analysis",)
+
+
 def cache_key(cfg: DictConfig, *groups: str) -> str:
-    """A short hash of the config groups that determine a cached artefact."""
-    payload = {g: OmegaConf.to_container(cfg[g], resolve=True) for g in groups}
+    """A short hash of the config groups that determine a cached artefact (their ``analysis``
+    sub-configs left out: changing a plot grid must not retrain a network)."""
+    payload = {}
+    for g in groups:
+        values = OmegaConf.to_container(cfg[g], resolve=True)
+        payload[g] = {k: v for k, v in values.items() if k not in ANALYSIS_KEYS}
     payload["format_version"] = FORMAT_VERSION
     text = json.dumps(payload, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
