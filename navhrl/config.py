@@ -128,6 +128,7 @@ class MapConfig:
     max_fits: int = 40
     subsample: int = 2
     seed: int = 0
+    normalise: str = "unit"
     gwr: GWRConfig = field(default_factory=GWRConfig)
 
 

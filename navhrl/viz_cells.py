@@ -26,44 +26,37 @@ def _raster(grid: PoseGrid, values: torch.Tensor) -> np.ndarray:
 def figure5(
     activity: dict[str, torch.Tensor], grid: PoseGrid, world: World, cells: dict[str, list[int]]
 ) -> Figure:
-    """For each cell type: spatial firing maps averaged over directions (left) and polar plots of
-    the directional tuning averaged over positions (right), for the chosen cells."""
+    """For each cell type, one row of spatial firing maps averaged over directions and one row of
+    polar plots of the directional tuning averaged over positions (Figure 5). Colour scales run
+    from each map's 2nd to 98th percentile, so one extreme position does not hide the rest."""
     types = list(activity)
     n = max(len(c) for c in cells.values())
-    side = int(np.ceil(np.sqrt(n)))
-    fig = plt.figure(figsize=(6.5 * len(types) * 2 / 2, 3.2 * side))
-    sub = fig.subfigures(1, 2 * len(types))
+    fig = plt.figure(figsize=(2.0 * n, 3.6 * len(types)))
     theta = np.append(grid.headings.numpy(), grid.headings.numpy()[0])
     for t, name in enumerate(types):
         act = activity[name]
-        spatial = act.mean(1)  # [P, cells]
-        tuning = act.mean(0)  # [D, cells]
-        axes_map = sub[2 * t].subplots(side, side)
-        sub[2 * t].suptitle(f"{name}: spatial maps")
-        axes_polar = sub[2 * t + 1].subplots(side, side, subplot_kw={"projection": "polar"})
-        sub[2 * t + 1].suptitle(f"{name}: directional tuning")
-        for k, ax in enumerate(np.ravel(axes_map)):
+        spatial, tuning = act.mean(1), act.mean(0)  # [P, cells], [D, cells]
+        for k, c in enumerate(cells[name]):
+            ax = fig.add_subplot(2 * len(types), n, 2 * t * n + k + 1)
+            values = spatial[:, c]
+            lo, hi = np.nanpercentile(values.numpy(), [2, 98])
+            ax.imshow(_raster(grid, values), origin="lower", extent=grid.extent, cmap="jet",
+                      vmin=lo, vmax=hi, interpolation="nearest")  # fmt: skip
+            for bx in world.layout.boxes:
+                ax.add_patch(plt.Rectangle(bx[:2], bx[2] - bx[0], bx[3] - bx[1], fill=False,
+                                           color="w", lw=1))  # fmt: skip
             ax.set_axis_off()
-            if k < len(cells[name]):
-                c = cells[name][k]
-                ax.imshow(_raster(grid, spatial[:, c]), origin="lower", extent=grid.extent,
-                          cmap="jet", interpolation="nearest")  # fmt: skip
-                for bx in world.layout.boxes:
-                    ax.add_patch(plt.Rectangle(bx[:2], bx[2] - bx[0], bx[3] - bx[1],
-                                               fill=False, color="w", lw=1))  # fmt: skip
-                ax.set_title(f"cell {c}", fontsize=8)
-        for k, ax in enumerate(np.ravel(axes_polar)):
-            if k < len(cells[name]):
-                c = cells[name][k]
-                r = tuning[:, c].numpy()
-                r = r - r.min()
-                ax.plot(theta, np.append(r, r[0]), color="tab:red")
-                ax.fill(theta, np.append(r, r[0]), color="tab:red", alpha=0.3)
-                ax.set_xticklabels([])
-                ax.set_yticklabels([])
-                ax.set_title(f"cell {c}", fontsize=8)
-            else:
-                ax.set_axis_off()
+            ax.set_title(f"{name} {c}", fontsize=8)
+            ax = fig.add_subplot(2 * len(types), n, (2 * t + 1) * n + k + 1, projection="polar")
+            r = tuning[:, c].numpy()
+            r = np.append(r - r.min(), r[0] - r.min())
+            ax.plot(theta, r, color="tab:red")
+            ax.fill(theta, r, color="tab:red", alpha=0.3)
+            ax.set_xticklabels([])
+            ax.set_yticklabels([])
+    fig.suptitle("spatial maps (averaged over directions) and directional tuning (averaged over "
+                 "positions; 0 deg = east, counter-clockwise)")  # fmt: skip
+    fig.tight_layout()
     return fig
 
 

@@ -4,6 +4,8 @@ hd_nodes: 36               # HD-GWR size (paper: 36, i.e. 10 deg steps)
 max_fits: 40               # budget of the search over a_T that hits a map size exactly
 subsample: 2               # feed every n-th exploration frame (consecutive frames are near copies)
 seed: 0                    # GWR initial nodes and sample order
+normalise: unit            # cells -> GWR input: none | zscore | unit (z-score, then unit length;
+                           # tames the heavy-tailed ICA outputs: HD error 37 -> 13 deg, see issue 4)
 # GWR constants (Marsland et al. 2002; Section 3.3). a_T is chosen by the size search.
 gwr:
   h_T: 0.1                 # firing threshold: insert only at well-trained (habituated) winners

@@ -5,6 +5,7 @@ from navhrl.modules.hierarchical_sfa import RATLAB_LAYERS, HierarchicalSFA, Laye
 from navhrl.modules.ica import ICA, amari_index
 from navhrl.modules.quadratic import QuadraticExpansion
 from navhrl.modules.sfa import SFA
+from navhrl.modules.topological_map import TopologicalMap
 
 __all__ = [
     "GWR",
@@ -14,5 +15,6 @@ __all__ = [
     "HierarchicalSFA",
     "LayerSpec",
     "QuadraticExpansion",
+    "TopologicalMap",
     "amari_index",
 ]

@@ -22,7 +22,7 @@ from navhrl.map_analysis import (
     orientation_error,
     preferred_headings,
 )
-from navhrl.modules import GWR
+from navhrl.modules import TopologicalMap
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
 from navhrl.viz import save_figure
@@ -58,7 +58,9 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
     return data
 
 
-def trained_maps(cfg: DictConfig) -> tuple[dict[str, GWR], dict[str, torch.Tensor], Path]:
+def trained_maps(
+    cfg: DictConfig,
+) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor], Path]:
     """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached."""
     nets, _, _ = trained_encoders(cfg)
     key = cache_key(cfg, "world", "camera", "explore", "encoder", "map")
@@ -73,10 +75,12 @@ def trained_maps(cfg: DictConfig) -> tuple[dict[str, GWR], dict[str, torch.Tenso
         path = folder / f"{name}.safetensors"
         meta = {"kind": name, "n_nodes": size, "dim": int(cells.shape[-1])}
         if path.is_file():
-            maps[name] = load_module(GWR(), path, expect=meta)
+            maps[name] = load_module(TopologicalMap(cfg.map.normalise), path, expect=meta)
             continue
         log.info("fitting %s with %d nodes on %d samples", name, size, len(cells))
-        gwr = GWR.fit_to_size(cells, size, max_fits=int(cfg.map.max_fits), **gwr_kwargs)
+        gwr = TopologicalMap.fit_to_size(
+            cells, size, cfg.map.normalise, max_fits=int(cfg.map.max_fits), **gwr_kwargs
+        )
         save_module(gwr, path, {**meta, "a_T": gwr.config()["a_T"], "search": gwr.search})
         maps[name] = gwr
     return maps, data, folder
