@@ -33,6 +33,7 @@ class PanoramaRenderer:
         texture_seed: seed of the procedural textures.
         texels_per_unit: wall texture resolution in texels per world unit.
         floor_texels_per_unit: floor texture resolution in texels per world unit.
+        chunk: robots rendered per pass (bounds temporary memory; 64 is fastest on CPU).
     """
 
     def __init__(
@@ -46,6 +47,7 @@ class PanoramaRenderer:
         texture_seed: int = 0,
         texels_per_unit: float = 6.4,
         floor_texels_per_unit: float = 4.0,
+        chunk: int = 64,
     ) -> None:
         if not 0 < camera_height < world.wall_height:
             raise ValueError(
@@ -65,6 +67,9 @@ class PanoramaRenderer:
         self.fov_h, self.fov_v = float(fov_h), float(fov_v)
         self.texels_per_unit = float(texels_per_unit)
         self.floor_texels_per_unit = float(floor_texels_per_unit)
+        if chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {chunk}")
+        self.chunk = int(chunk)
         x0, y0, x1, y1 = world.bounds
         floor_shape = (
             math.ceil((y1 - y0) * floor_texels_per_unit),
@@ -113,10 +118,11 @@ class PanoramaRenderer:
         """
         w = self.world
         angle = heading[:, None] + self.column_angles  # [B, W]
-        dx, dy = torch.cos(angle)[..., None], torch.sin(angle)[..., None]  # [B, W, 1]
-        ex, ey = w.seg_vec[:, 0], w.seg_vec[:, 1]  # [S]
-        qx = (w.seg_start[:, 0] - pos[:, 0:1])[:, None, :]  # [B, 1, S]
-        qy = (w.seg_start[:, 1] - pos[:, 1:2])[:, None, :]
+        dx, dy = torch.cos(angle), torch.sin(angle)  # [B, W]
+        # segment-major layout [S, B, W]: long contiguous rows vectorise better than a short S
+        ex, ey = w.seg_vec[:, 0, None, None], w.seg_vec[:, 1, None, None]  # [S, 1, 1]
+        qx = (w.seg_start[:, 0, None] - pos[None, :, 0])[..., None]  # [S, B, 1]
+        qy = (w.seg_start[:, 1, None] - pos[None, :, 1])[..., None]
         # p + t d = q0 + s e  =>  t = cross(q, e) / cross(d, e),  s = cross(q, d) / cross(d, e)
         inv = 1.0 / (dx * ey - dy * ex)  # +-inf for parallel rays, which then never hit
         t = (qx * ey - qy * ex) * inv
@@ -125,9 +131,9 @@ class PanoramaRenderer:
         # arithmetic on floats is several times faster than boolean masks on the CPU
         miss = (-s).clamp_(min=0) + (s - 1).clamp_(min=0) + (1e-6 - t).clamp_(min=0)
         t_eff = torch.nan_to_num_(t + miss * 1e12, nan=float("inf"), posinf=float("inf"))
-        dist, seg = t_eff.min(-1)
+        dist, seg = t_eff.min(0)
         dist = torch.where(dist > 1e11, torch.full_like(dist, float("inf")), dist)
-        s_hit = s.gather(-1, seg[..., None])[..., 0].clamp_(0, 1)
+        s_hit = s.gather(0, seg[None])[0].clamp_(0, 1)
         u = s_hit * w.seg_length[seg]
         return {"distance": dist, "segment": seg, "u": u, "angle": angle}
 
@@ -196,6 +202,16 @@ class PanoramaRenderer:
         if not bool(free.all()):
             bad = pos[~free][:4].tolist()
             raise ValueError(f"cannot render from outside the arena or inside an obstacle: {bad}")
-        idx = self.texel_index(pos, heading)
-        flat = idx.reshape(-1).to(torch.int32)
-        return self.atlas.table.index_select(0, flat).view(*idx.shape, 3)
+        out = torch.empty(
+            (len(pos), self.height, self.width, 3), dtype=torch.uint8, device=pos.device
+        )
+        # chunks of robots keep the per-pixel temporaries in cache (~25% faster at B = 256)
+        for start in range(0, len(pos), self.chunk):
+            idx = self.texel_index(
+                pos[start : start + self.chunk], heading[start : start + self.chunk]
+            )
+            flat = idx.reshape(-1).to(torch.int32)
+            torch.index_select(
+                self.atlas.table, 0, flat, out=out[start : start + self.chunk].view(-1, 3)
+            )
+        return out
