@@ -6,6 +6,7 @@ defaults:
   - explore: paper         # exploration dataset (Section 5.2: 8000 turning + 10000 forward frames)
   - encoder: ratlab        # place/HD-cell networks: hierarchical SFA + ICA (Section 4.1)
   - map: paper             # PC-GWR (14 nodes) and HD-GWR (36 nodes) topological maps (Section 4.2)
+  - agent: hrl             # navigation agent: hrl (hierarchical D-DQN) or ddqn (flat baseline)
   - _self_
   - optional debug: null   # `debug=smoke` shrinks every stage for a quick end-to-end run
 

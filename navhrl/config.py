@@ -16,12 +16,15 @@ from omegaconf import MISSING
 from navhrl.envs.layouts import LAYOUTS, Layout
 
 __all__ = [
+    "AgentConfig",
+    "AgentRewardsConfig",
     "AnalysisConfig",
     "CameraConfig",
     "EncoderConfig",
     "EnvConfig",
     "ExploreConfig",
     "GWRConfig",
+    "LevelConfig",
     "MapConfig",
     "NavhrlConfig",
     "WorldConfig",
@@ -133,6 +136,61 @@ class MapConfig:
 
 
 @dataclass
+class LevelConfig:
+    """One Double-DQN learner (a level of the hierarchical agent, or the flat baseline)."""
+
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    lr: float = 1e-4
+    buffer_size: int = 8000
+    batch_size: int = 32
+    target_update: int = 1000
+    eps_init: float = 1.0
+    eps_end: float = 0.1
+    eps_anneal_episodes: int = 40000
+    updates_per_transition: float = 1.0
+    warmup: int = 32
+
+
+@dataclass
+class AgentRewardsConfig:
+    node_change: float = -0.05
+    subgoal: float = 0.2
+    collision: float = -1.0
+    step: float = -0.01
+
+
+@dataclass
+class AgentConfig:
+    """The navigation agent and its training run (Section 4.3 / 5.4, Algorithm 1)."""
+
+    kind: str = "hrl"
+    episodes: int = 44000
+    envs: int = 1
+    gamma: float = 0.99
+    option_steps: int = 100
+    phase1_episodes: int = 2000
+    phase1_option_steps: int = 30
+    loss_function: str = "l2"
+    max_grad_norm: Any = None
+    normalize_inputs: bool = True
+    input_clip: Any = 5.0
+    encoding: str = "cache"
+    cache_spacing: float = 0.25
+    high: LevelConfig = field(default_factory=LevelConfig)
+    low: LevelConfig = field(default_factory=LevelConfig)
+    rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)
+    eval_every: int = 500
+    eval_episodes: int = 8
+    checkpoint_every: int = 500
+    resume: bool = True
+    convergence_tol: float = 0.1
+    convergence_window: int = 5
+    success_threshold: float = 0.9
+    table1_columns: int = 6
+    seed: int = 0
+
+
+@dataclass
 class PathsConfig:
     cache_dir: str = "outputs/cache"
 
@@ -149,6 +207,7 @@ class NavhrlConfig:
     explore: ExploreConfig = MISSING
     encoder: EncoderConfig = MISSING
     map: MapConfig = MISSING
+    agent: AgentConfig = MISSING
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 

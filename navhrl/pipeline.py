@@ -13,6 +13,7 @@ from omegaconf import DictConfig
 from navhrl.stages.cells import cells_stage
 from navhrl.stages.explore import explore_stage
 from navhrl.stages.maps import maps_stage
+from navhrl.stages.navigate import navigate_stage
 
 __all__ = ["STAGES", "run_stage"]
 
@@ -20,6 +21,7 @@ STAGES: dict[str, Callable[[DictConfig, Path], dict[str, Any]]] = {
     "explore": explore_stage,
     "cells": cells_stage,
     "maps": maps_stage,
+    "navigate": navigate_stage,
 }
 
 

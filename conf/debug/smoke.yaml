@@ -22,3 +22,17 @@ map:
   nodes: 6
   hd_nodes: 8
   subsample: 1
+env:
+  max_steps: 60             # short episodes
+agent:                      # a few episodes of navigation on the tiny maps
+  episodes: 12
+  envs: 4
+  phase1_episodes: 4
+  phase1_option_steps: 10
+  option_steps: 30
+  cache_spacing: 2.0
+  eval_every: 6
+  eval_episodes: 2
+  checkpoint_every: 6
+  high: {hidden: [16, 16], buffer_size: 256, warmup: 16, eps_anneal_episodes: 8}
+  low: {hidden: [16, 16], buffer_size: 256, warmup: 16, eps_anneal_episodes: 12}

@@ -3,12 +3,17 @@
 from navhrl.modules.gwr import GWR
 from navhrl.modules.hierarchical_sfa import RATLAB_LAYERS, HierarchicalSFA, LayerSpec
 from navhrl.modules.ica import ICA, amari_index
+from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.modules.quadratic import QuadraticExpansion
 from navhrl.modules.sfa import SFA
 from navhrl.modules.topological_map import TopologicalMap
 
 __all__ = [
     "GWR",
+    "H_DQN",
+    "L_DQN",
+    "FlatDQN",
+    "Standardize",
     "ICA",
     "RATLAB_LAYERS",
     "SFA",

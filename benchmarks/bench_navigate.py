@@ -1,0 +1,197 @@
+"""Navigation benchmarks (issue 5): image -> action latency, and training throughput.
+
+Latency: one 40 x 320 panorama through the place-cell network (hierarchical SFA + ICA), the
+PC-GWR (best-matching node), H_DQN (subgoal) and L_DQN (action), one thread, median of
+``--repeats`` (goal: <= 2 ms; the paper: 0.75 s on an i5-6200U). Rendering is not included.
+
+Throughput: training env steps per second *with learning included* (NavigationTrainer on the
+pose-grid cache of the same networks) for the paper's update schedule (1 robot, one mini-batch of
+32 per step) and for batched robots with fewer but larger updates; plus rows without learning and
+with live rendering + encoding, to show what limits it. The estimated duration of a 44,000-episode
+run (Figure 9) is given for mean episode lengths of 427 (Table 2's HRL) and 1000 (the cap).
+
+    python -m benchmarks.bench_navigate [--smoke] [--threads 1] [--steps 2000]
+
+It uses the cached networks of the default config (``navhrl stage=maps`` trains them; the first
+call trains them if missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+from torch.nn import functional as F
+from torchrl.envs import Compose, TransformedEnv
+
+from benchmarks.common import median_seconds, report
+from navhrl.cli import CONFIG_DIR
+from navhrl.collectors.navigation import NavigationTrainer
+from navhrl.config import register_configs
+from navhrl.envs.navigation_env import NavigationEnv
+from navhrl.envs.pose_cache import CachedNavigationEnv
+from navhrl.modules.qnets import H_DQN, L_DQN
+from navhrl.stages.cells import trained_encoders
+from navhrl.stages.common import make_renderer
+from navhrl.stages.maps import trained_maps
+from navhrl.stages.navigate import PAPER_EPISODES, agent_config, pose_cache
+from navhrl.transforms import EncoderTransform, MapTransform
+
+
+def latency_rows(net, gwr, renderer, n_cells: int, repeats: int) -> list[dict]:
+    world = renderer.world
+    img = renderer.render(torch.tensor([world.layout.start]), torch.tensor([0.7]))
+    high, low = H_DQN(n_cells, gwr.n_nodes).eval(), L_DQN(n_cells, gwr.n_nodes).eval()
+
+    @torch.inference_mode()
+    def image_to_action():
+        cells = net(img)
+        node = gwr(cells)
+        goal = high(cells).argmax(-1)
+        action = low(cells, F.one_hot(goal, gwr.n_nodes).float()).argmax(-1)
+        return node, action
+
+    with torch.inference_mode():
+        cells = net(img)
+        goal = F.one_hot(high(cells).argmax(-1), gwr.n_nodes).float()
+        parts = {
+            "place-cell network": lambda: net(img),
+            "PC-GWR node": lambda: gwr(cells),
+            "H_DQN": lambda: high(cells).argmax(-1),
+            "L_DQN": lambda: low(cells, goal).argmax(-1),
+            "image -> action (all)": image_to_action,
+        }
+        rows = []
+        for what, fn in parts.items():
+            ms = 1e3 * median_seconds(fn, repeats=repeats, warmup=5)
+            rows.append({"what": f"latency: {what}", "ms": ms})
+    return rows
+
+
+def throughput_row(name: str, agent, make_env, setup: dict, steps: int, learn: bool) -> dict:
+    trainer = NavigationTrainer(agent, make_env, setup["n_cells"], setup["n_nodes"])
+    if not learn:
+        trainer.low.learn = lambda: 0
+        if trainer.high is not None:
+            trainer.high.learn = lambda: 0
+    warm = max(1, max(agent.low.warmup, agent.high.warmup) // agent.envs + 1)
+    trainer.run_steps(warm)  # fill the memories past their warm-up
+    trainer.episodes = max(trainer.episodes, agent.phase1_episodes)  # phase 2: both levels learn
+    t = dict(trainer.timings)
+    steps0, start = trainer.env_steps, time.perf_counter()
+    trainer.run_steps(max(1, steps // agent.envs))
+    wall = time.perf_counter() - start
+    n = trainer.env_steps - steps0
+    learn_s = trainer.timings["learn"] - t["learn"]
+    sps = n / wall
+    return {
+        "what": name,
+        "envs": agent.envs,
+        "batch": agent.low.batch_size,
+        "samples/step": agent.low.batch_size * agent.low.updates_per_transition if learn else 0,
+        "steps_per_s": sps,
+        "learn_%": 100 * learn_s / wall,
+        "h_44k@427": PAPER_EPISODES * 427 / sps / 3600,
+        "h_44k@1000": PAPER_EPISODES * 1000 / sps / 3600,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--smoke", action="store_true", help="debug=smoke's tiny networks")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per throughput row")
+    parser.add_argument(
+        "--cache-spacing",
+        type=float,
+        default=2.0,
+        help="pose-grid step of the benchmark's cache (lookups cost the same)",
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    register_configs()
+    overrides = ["stage=navigate", "progress=false", f"agent.cache_spacing={args.cache_spacing}"]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides + (["debug=smoke"] * args.smoke))
+    nets, _, _ = trained_encoders(cfg)
+    maps, data, folder = trained_maps(cfg)
+    net, gwr = nets["place_cells"], maps["pc_gwr"]
+    renderer = make_renderer(cfg)
+    n_cells = int(data["pc_cells"].shape[-1])
+    rows = latency_rows(net, gwr, renderer, n_cells, args.repeats)
+    cache = pose_cache(cfg, renderer, net, gwr, folder)
+    setup = {"n_cells": n_cells, "n_nodes": gwr.n_nodes}
+    world = renderer.world
+
+    def cached(batch, start_mode, seed):
+        return CachedNavigationEnv(
+            cache,
+            gwr.n_nodes,
+            world,
+            batch_size=batch,
+            seed=seed,
+            start_mode=start_mode,
+            renderer=renderer,
+        )
+
+    def live(batch, start_mode, seed):
+        env = NavigationEnv(
+            world, batch_size=batch, seed=seed, start_mode=start_mode, renderer=renderer
+        )
+        return TransformedEnv(env, Compose(EncoderTransform(net), MapTransform(gwr)))
+
+    base = agent_config(cfg)
+    base.eval_episodes = 1
+
+    def agent(envs: int, batch: int, ratio: float, kind: str = "hrl"):
+        a = agent_config(cfg)
+        a.kind, a.envs, a.eval_episodes = kind, envs, 1
+        for level in (a.low, a.high):
+            level.batch_size, level.updates_per_transition = batch, ratio
+            level.warmup = max(batch, 64)
+        return a
+
+    runs = [
+        ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, args.steps // 4),
+        ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, args.steps),
+        ("HRL, batched, 8 samples/step", agent(64, 256, 1 / 32), cached, True, args.steps),
+        (
+            "D-DQN, batched, 8 samples/step",
+            agent(64, 256, 1 / 32, "ddqn"),
+            cached,
+            True,
+            args.steps,
+        ),
+        ("HRL, batched, acting + env only", agent(64, 256, 0.0), cached, False, args.steps),
+        (
+            "HRL, live render + SFA, acting only",
+            agent(16, 256, 0.0),
+            live,
+            False,
+            max(64, args.steps // 8),
+        ),
+    ]
+    for name, a, make_env, learn, steps in runs:
+        rows.append(throughput_row(name, a, make_env, setup, steps, learn))
+    report(
+        "navigate" + ("_smoke" if args.smoke else ""),
+        rows,
+        [
+            "what",
+            "ms",
+            "envs",
+            "batch",
+            "samples/step",
+            "steps_per_s",
+            "learn_%",
+            "h_44k@427",
+            "h_44k@1000",
+        ],
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,532 @@
+"""The training loop of the navigation agents (Algorithm 1), batched over robots, resumable.
+
+:class:`NavigationTrainer` trains either the hierarchical agent (``kind="hrl"``: H_DQN picks a
+PC-GWR node as subgoal, L_DQN moves towards it, Section 4.3) or the flat D-DQN baseline
+(``kind="ddqn"``: one Q-network from place cells to the 8 actions, extrinsic rewards only) with
+one loop. Each iteration steps all ``B`` robots of the training env once:
+
+1. robots without an option get a subgoal ``g`` from H_DQN (epsilon-greedy; ``eps_H = 1`` during
+   phase 1) and their option starts in ``s_0`` (:class:`OptionTracker`);
+2. L_DQN picks an action for ``(s, g)`` (epsilon-greedy), the env steps;
+3. the low-level transition ``({s, g}, a, r^i, {s', g})`` goes to ``D_L`` (terminal when ``g`` is
+   reached, on a collision, or at the target), the extrinsic reward ``r^e`` is added to the
+   option's return; options that end store ``(s_0, g, R, s_M, M)`` in ``D_H``;
+4. the learners run their mini-batch updates (:class:`DoubleDQN`; the high level only in phase 2);
+5. robots whose episode ended (target, collision, ``max_steps``) are reset by the env and the
+   epsilon schedules advance by the number of finished episodes.
+
+Two-phase training (Section 5.4.1): during the first ``phase1_episodes`` only the low level
+learns, subgoals are uniformly random and an option lasts at most ``phase1_option_steps``; then
+both levels learn with options of up to ``option_steps`` (100).
+
+Every ``eval_every`` finished training episodes (and before training) :meth:`evaluate` runs the
+greedy policy (epsilon 0 at both levels) from the fixed start in a separate env and appends a row
+to :attr:`history`; every ``checkpoint_every`` episodes :meth:`save` writes everything needed to
+continue the same run: networks, target networks, optimisers, replay memories, epsilon and
+counters, the in-flight episodes and options, the env state and the random generators.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch.nn import functional as F
+from torchrl.envs import EnvBase
+from tqdm.auto import tqdm
+
+from navhrl.collectors.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
+from navhrl.collectors.state_io import load_tree, save_tree
+from navhrl.config import AgentConfig, LevelConfig
+from navhrl.envs.motion import COMPASS_NAMES
+from navhrl.losses.ddqn import DoubleDQN
+from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
+
+__all__ = ["NavigationTrainer", "latest_checkpoint"]
+
+log = logging.getLogger(__name__)
+
+#: ``make_env(batch_size, start_mode, seed) -> env`` whose observations carry ``place_cells``,
+#: ``pc_node``, ``pose``, ``at_target`` and ``collided`` (a :class:`CachedNavigationEnv` or a
+#: ``TransformedEnv`` of :class:`NavigationEnv` with the encoder and map transforms).
+EnvFactory = Callable[[int, str, int], EnvBase]
+
+_OBS_KEYS = ("place_cells", "pc_node", "pose", "at_target", "collided")
+
+
+def _base_env(env: EnvBase) -> EnvBase:
+    return getattr(env, "base_env", env)
+
+
+def latest_checkpoint(folder: str | Path) -> Path | None:
+    """The newest complete checkpoint under ``folder`` (``latest.json``), or ``None``."""
+    pointer = Path(folder) / "latest.json"
+    if not pointer.is_file():
+        return None
+    path = Path(folder) / json.loads(pointer.read_text())["dir"]
+    return path if (path / "state.safetensors").is_file() else None
+
+
+def _learner(
+    level: LevelConfig,
+    net: torch.nn.Module,
+    in_keys: list[str],
+    n_actions: int,
+    agent: AgentConfig,
+    device: torch.device,
+    seed: int,
+) -> DoubleDQN:
+    return DoubleDQN(
+        net,
+        in_keys,
+        n_actions,
+        lr=level.lr,
+        gamma=agent.gamma,
+        buffer_size=level.buffer_size,
+        batch_size=level.batch_size,
+        target_update=level.target_update,
+        eps_init=level.eps_init,
+        eps_end=level.eps_end,
+        eps_anneal=level.eps_anneal_episodes,
+        updates_per_transition=level.updates_per_transition,
+        warmup=level.warmup,
+        loss_function=agent.loss_function,
+        max_grad_norm=agent.max_grad_norm,
+        device=device,
+        seed=seed,
+    )
+
+
+class NavigationTrainer:
+    """Train and evaluate a navigation agent (hierarchical or flat) on place-cell states.
+
+    Args:
+        cfg: the ``agent`` config (:class:`AgentConfig`).
+        make_env: builds the training env (``cfg.envs`` robots, ``"random"`` starts) and the
+            evaluation env (``cfg.eval_episodes`` robots, ``"fixed"`` start).
+        n_cells: number of place cells (state size).
+        n_nodes: number of PC-GWR nodes (subgoals).
+        node_cells: ``[n_nodes, n_cells]`` the nodes' prototypes (GWR weights): the states at
+            which Table 1 reads H_DQN's subgoal choice.
+        cell_stats: ``(mean, std)`` of the place cells for the networks' input standardisation
+            (used when ``cfg.normalize_inputs``; clipped to ``cfg.input_clip`` std).
+        device: device of the networks and replay memories.
+        progress: show a tqdm progress bar.
+    """
+
+    def __init__(
+        self,
+        cfg: AgentConfig,
+        make_env: EnvFactory,
+        n_cells: int,
+        n_nodes: int,
+        node_cells: torch.Tensor | None = None,
+        cell_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
+        device: torch.device | str = "cpu",
+        progress: bool = False,
+    ) -> None:
+        if cfg.kind not in ("hrl", "ddqn"):
+            raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
+        self.cfg, self.device, self.progress = cfg, torch.device(device), progress
+        self.hierarchical = cfg.kind == "hrl"
+        self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
+        self.rewards = Rewards(
+            **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
+        )
+        torch.manual_seed(cfg.seed)  # network initialisation
+        if self.hierarchical:
+            high_net = H_DQN(self.n_cells, self.n_nodes, cfg.high.hidden)
+            low_net = L_DQN(self.n_cells, self.n_nodes, self.n_actions, cfg.low.hidden)
+        else:
+            high_net, low_net = None, FlatDQN(self.n_cells, self.n_actions, cfg.low.hidden)
+        if cfg.normalize_inputs and cell_stats is not None:
+            for net in (high_net, low_net):
+                if net is not None:
+                    net.norm.set(*cell_stats, clip=cfg.input_clip)
+        low_keys = ["place_cells", "subgoal"] if self.hierarchical else ["place_cells"]
+        self.low = _learner(cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed)
+        self.high = (
+            _learner(
+                cfg.high, high_net, ["place_cells"], self.n_nodes, cfg, self.device, cfg.seed + 1
+            )
+            if self.hierarchical
+            else None
+        )
+        self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
+        self.env = make_env(cfg.envs, "random", cfg.seed)
+        self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
+        self.tracker = OptionTracker(cfg.envs, self.n_cells, cfg.gamma, self.device)
+        self.episodes = 0  # finished training episodes
+        self.env_steps = 0
+        self.history: list[dict[str, Any]] = []
+        self.subgoal_table: list[dict[str, Any]] = []
+        self.last_trajectory: dict[str, list] = {}
+        self.next_eval = 0
+        self.next_checkpoint = cfg.checkpoint_every
+        self._obs: TensorDictBase | None = None
+        zeros = torch.zeros(cfg.envs, device=self.device)
+        self._ep_return, self._ep_length = zeros.clone(), zeros.clone().long()
+        self.train_returns: list[float] = []
+        self.timings = {"act_env": 0.0, "learn": 0.0, "eval": 0.0, "checkpoint": 0.0}
+        self._global_rng_seeded = False
+
+    # ------------------------------------------------------------------ one step, train or eval
+    @property
+    def phase(self) -> int:
+        return 1 if self.episodes < self.cfg.phase1_episodes else 2
+
+    def _option_limit(self, training: bool) -> int:
+        if training and self.phase == 1:
+            return self.cfg.phase1_option_steps
+        return self.cfg.option_steps
+
+    def _step(
+        self, env: EnvBase, obs: TensorDictBase, tracker: OptionTracker, explore: bool
+    ) -> tuple[dict[str, torch.Tensor], TensorDictBase]:
+        """Act for every robot, step the env; return what happened and the next root obs."""
+        cells, node = obs["place_cells"], obs["pc_node"]
+        subgoal = None
+        if self.hierarchical:
+            need = ~tracker.active
+            if bool(need.any()):
+                g = self.high.act(
+                    TensorDict(place_cells=cells, batch_size=cells.shape[:1]), explore
+                )
+                tracker.begin(need, cells, node, g)
+            subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
+            query = TensorDict(place_cells=cells, subgoal=subgoal, batch_size=cells.shape[:1])
+        else:
+            query = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
+        action = self.low.act(query, explore)
+        td = obs.select(*_OBS_KEYS).clone(False)
+        td["action"] = action
+        td, next_obs = env.step_and_maybe_reset(td)
+        nxt = td["next"]
+        next_cells, next_node = nxt["place_cells"], nxt["pc_node"]
+        env_reward = nxt["reward"].reshape(-1)
+        terminated, done = nxt["terminated"].reshape(-1), nxt["done"].reshape(-1)
+        collided = nxt["collided"].reshape(-1)
+        r_e = extrinsic_reward(env_reward, node, next_node, self.rewards)
+        info = {
+            "cells": cells,
+            "node": node,
+            "action": action,
+            "next_cells": next_cells,
+            "next_node": next_node,
+            "r_e": r_e,
+            "terminated": terminated,
+            "done": done,
+            "collided": collided,
+            "at_target": nxt["at_target"].reshape(-1),
+            "pose": nxt["pose"],
+            "subgoal": subgoal,
+        }
+        if self.hierarchical:
+            reached = next_node == tracker.subgoal
+            tracker.record(r_e)
+            timeout = tracker.steps >= self._option_limit(explore)
+            info["goal"] = tracker.subgoal.clone()
+            info["reached"] = reached
+            info["r_i"] = intrinsic_reward(reached, collided, self.rewards)
+            info["low_terminated"] = terminated | reached | collided
+            info["option_end"] = reached | done | timeout
+            info["high"] = tracker.end(info["option_end"], next_cells, terminated, done)
+        return info, next_obs
+
+    def _low_transitions(self, info: dict[str, torch.Tensor]) -> TensorDict:
+        n = info["action"].shape[0]
+
+        def col(x: torch.Tensor) -> torch.Tensor:
+            return x.reshape(n, 1)
+
+        if self.hierarchical:
+            now = {"place_cells": info["cells"], "subgoal": info["subgoal"]}
+            nxt = {
+                "place_cells": info["next_cells"],
+                "subgoal": info["subgoal"],
+                "reward": col(info["r_i"]),
+                "terminated": col(info["low_terminated"]),
+                "done": col(info["low_terminated"] | info["option_end"]),
+            }
+        else:
+            now = {"place_cells": info["cells"]}
+            nxt = {
+                "place_cells": info["next_cells"],
+                "reward": col(info["r_e"]),
+                "terminated": col(info["terminated"]),
+                "done": col(info["done"]),
+            }
+        return TensorDict(
+            **now, action=info["action"], next=TensorDict(**nxt, batch_size=[n]), batch_size=[n]
+        )
+
+    # ------------------------------------------------------------------ training
+    def _train_step(self) -> None:
+        start = time.perf_counter()
+        info, self._obs = self._step(self.env, self._obs, self.tracker, explore=True)
+        phase = self.phase
+        self.low.extend(self._low_transitions(info))
+        if self.hierarchical:
+            high = info["high"].exclude("pc_node")
+            self.high.extend(high, credit=phase == 2)
+        self.env_steps += info["action"].shape[0]
+        self._ep_return += info["r_e"]
+        self._ep_length += 1
+        done = info["done"]
+        n_done = int(done.sum())
+        if n_done:
+            self.train_returns += self._ep_return[done].tolist()
+            self._ep_return[done] = 0.0
+            self._ep_length[done] = 0
+            self.episodes += n_done
+            self.low.anneal(n_done)
+            if self.hierarchical and phase == 2:
+                self.high.anneal(n_done)
+        mid = time.perf_counter()
+        self.low.learn()
+        if self.hierarchical and phase == 2:
+            self.high.learn()
+        self.timings["act_env"] += mid - start
+        self.timings["learn"] += time.perf_counter() - mid
+
+    def run_steps(self, n: int) -> None:
+        """Run ``n`` iterations of the training loop (all robots step once each; acting,
+        storing, learning) without evaluations or checkpoints: for benchmarks."""
+        if self._obs is None:
+            self._obs = self.env.reset()
+        for _ in range(int(n)):
+            self._train_step()
+
+    def train(
+        self,
+        episodes: int | None = None,
+        checkpoint_dir: str | Path | None = None,
+        on_eval: Callable[[dict[str, Any]], None] | None = None,
+    ) -> list[dict[str, Any]]:
+        """Train until ``episodes`` (default ``cfg.episodes``) training episodes have finished,
+        evaluating every ``eval_every`` and checkpointing every ``checkpoint_every`` episodes
+        (and at the end). Continues from the current state (e.g. after :meth:`load`)."""
+        total = int(self.cfg.episodes if episodes is None else episodes)
+        if not self._global_rng_seeded:
+            torch.manual_seed(self.cfg.seed + 1)  # exploration draws (EGreedyModule)
+            self._global_rng_seeded = True
+        if self._obs is None:
+            self._obs = self.env.reset()
+        bar = tqdm(
+            total=total,
+            initial=min(self.episodes, total),
+            desc=f"train {self.cfg.kind}",
+            disable=not self.progress,
+            unit="ep",
+            dynamic_ncols=True,
+        )
+        try:
+            while True:
+                if self.episodes >= self.next_eval:
+                    self._evaluate_and_record(on_eval, bar)
+                if checkpoint_dir is not None and self.episodes >= self.next_checkpoint:
+                    self.save(checkpoint_dir)
+                    every = self.cfg.checkpoint_every
+                    self.next_checkpoint = self.episodes - self.episodes % every + every
+                if self.episodes >= total:
+                    break
+                before = self.episodes
+                self._train_step()
+                bar.update(min(self.episodes, total) - min(before, total))
+        finally:
+            bar.close()
+        if not self.history or self.history[-1]["episode"] != self.episodes:
+            self._evaluate_and_record(on_eval, None)
+        if checkpoint_dir is not None:
+            self.save(checkpoint_dir)
+        return self.history
+
+    def _evaluate_and_record(self, on_eval, bar) -> None:
+        row = self.evaluate()
+        self.history.append(row)
+        if self.hierarchical and self.node_cells is not None:
+            self.subgoal_table.append({"episode": self.episodes, "subgoals": self.subgoals()})
+        self.next_eval = self.episodes - self.episodes % self.cfg.eval_every + self.cfg.eval_every
+        if bar is not None:
+            bar.set_postfix(
+                reward=f"{row['reward']:.2f}",
+                success=f"{row['success']:.2f}",
+                eps=f"{row['eps_low']:.2f}",
+            )
+        if on_eval is not None:
+            on_eval(row)
+
+    # ------------------------------------------------------------------ evaluation
+    @torch.no_grad()
+    def evaluate(self) -> dict[str, Any]:
+        """Greedy episodes from the fixed start (one per eval robot, the same start headings at
+        every evaluation): mean extrinsic reward, success rate, mean length; robot 0's
+        trajectory is kept in :attr:`last_trajectory` (poses, nodes, subgoals)."""
+        start = time.perf_counter()
+        env, n = self.eval_env, self.cfg.eval_episodes
+        env.set_seed(self.cfg.seed + 10_000)
+        obs = env.reset()
+        tracker = OptionTracker(n, self.n_cells, self.cfg.gamma, self.device)
+        active = torch.ones(n, dtype=torch.bool, device=self.device)
+        ret = torch.zeros(n, device=self.device)
+        length = torch.zeros(n, dtype=torch.long, device=self.device)
+        success = torch.zeros(n, dtype=torch.bool, device=self.device)
+        traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
+        while bool(active.any()):
+            info, obs = self._step(env, obs, tracker, explore=False)
+            if bool(active[0]):
+                traj["pose"].append(info["pose"][0].tolist())
+                traj["node"].append(int(info["next_node"][0]))
+                traj["subgoal"].append(int(info["goal"][0]) if self.hierarchical else -1)
+            ret += torch.where(active, info["r_e"], torch.zeros_like(ret))
+            length += active.long()
+            success |= active & info["at_target"]
+            active &= ~info["done"]
+        self.last_trajectory = traj
+        self.timings["eval"] += time.perf_counter() - start
+        row = {
+            "episode": self.episodes,
+            "env_steps": self.env_steps,
+            "reward": float(ret.mean()),
+            "success": float(success.float().mean()),
+            "length": float(length.float().mean()),
+            "eps_low": self.low.epsilon,
+            "eps_high": self.high.epsilon if self.hierarchical else float("nan"),
+            "train_return": (
+                sum(self.train_returns[-100:]) / len(self.train_returns[-100:])
+                if self.train_returns
+                else float("nan")
+            ),
+            "loss_low": self.low.last_loss,
+            "loss_high": self.high.last_loss if self.hierarchical else float("nan"),
+        }
+        return row
+
+    @torch.no_grad()
+    def subgoals(self) -> list[int]:
+        """H_DQN's greedy subgoal at each PC-GWR node (its prototype as the state; Table 1)."""
+        if not self.hierarchical or self.node_cells is None:
+            return []
+        q = self.high.qnet(self.node_cells)
+        return q.argmax(-1).tolist()
+
+    @torch.no_grad()
+    def act_greedy(self, cells: torch.Tensor, subgoal: torch.Tensor | None = None) -> torch.Tensor:
+        """Greedy actions for place cells ``[B, C]`` (and subgoal indices ``[B]`` for HRL)."""
+        if self.hierarchical:
+            if subgoal is None:
+                subgoal = self.high.qnet(cells).argmax(-1)
+            return self.low.qnet(cells, F.one_hot(subgoal, self.n_nodes).float()).argmax(-1)
+        return self.low.qnet(cells).argmax(-1)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        obs = None if self._obs is None else self._obs.select(*_OBS_KEYS).to_dict()
+        return {
+            "agent": {
+                "kind": self.cfg.kind,
+                "envs": self.cfg.envs,
+                "n_cells": self.n_cells,
+                "n_nodes": self.n_nodes,
+            },
+            "low": self.low.state_dict(),
+            "high": self.high.state_dict() if self.hierarchical else None,
+            "tracker": self.tracker.state_dict(),
+            "env": _base_env(self.env).get_state(),
+            "obs": obs,
+            "ep_return": self._ep_return,
+            "ep_length": self._ep_length,
+            "counters": {
+                "episodes": self.episodes,
+                "env_steps": self.env_steps,
+                "next_eval": self.next_eval,
+                "next_checkpoint": self.next_checkpoint,
+            },
+            "history": self.history,
+            "subgoal_table": self.subgoal_table,
+            "last_trajectory": self.last_trajectory,
+            "train_returns": self.train_returns,
+            "timings": dict(self.timings),
+            "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
+            "global_rng_seeded": self._global_rng_seeded,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        mine = {
+            "kind": self.cfg.kind,
+            "envs": self.cfg.envs,
+            "n_cells": self.n_cells,
+            "n_nodes": self.n_nodes,
+        }
+        if dict(state["agent"]) != mine:
+            raise ValueError(
+                f"the checkpoint is of another agent ({dict(state['agent'])}) than this one "
+                f"({mine}): use another run folder or agent.resume=false"
+            )
+        self.low.load_state_dict(state["low"])
+        if self.hierarchical:
+            self.high.load_state_dict(state["high"])
+        self.tracker.load_state_dict(state["tracker"])
+        _base_env(self.env).set_state(state["env"])
+        self._obs = None
+        if state["obs"] is not None:
+            obs = state["obs"]
+            self._obs = TensorDict(
+                {k: obs[k] for k in _OBS_KEYS}, batch_size=[self.cfg.envs], device=self.device
+            )
+        self._ep_return = state["ep_return"].to(self.device)
+        self._ep_length = state["ep_length"].to(self.device)
+        c = state["counters"]
+        self.episodes, self.env_steps = int(c["episodes"]), int(c["env_steps"])
+        self.next_eval, self.next_checkpoint = int(c["next_eval"]), int(c["next_checkpoint"])
+        self.history = [dict(r) for r in state["history"]]
+        self.subgoal_table = [dict(r) for r in state["subgoal_table"]]
+        self.last_trajectory = {k: list(v) for k, v in state["last_trajectory"].items()}
+        self.train_returns = list(state["train_returns"])
+        self.timings = dict(state["timings"])
+        torch.set_rng_state(state["torch_rng"])
+        if state.get("cuda_rng") is not None:
+            torch.cuda.set_rng_state_all(list(state["cuda_rng"]))
+        self._global_rng_seeded = bool(state["global_rng_seeded"])
+
+    def save(self, folder: str | Path, keep: int = 2) -> Path:
+        """Write a checkpoint ``folder/ep-<episodes>/`` (state + replay memories), then point
+        ``folder/latest.json`` at it; older checkpoints beyond ``keep`` are removed."""
+        start = time.perf_counter()
+        folder = Path(folder)
+        name = f"ep-{self.episodes:07d}"
+        path = folder / name
+        if path.exists():
+            shutil.rmtree(path)
+        path.mkdir(parents=True)
+        self.low.save_buffer(path / "buffer_low")
+        if self.hierarchical:
+            self.high.save_buffer(path / "buffer_high")
+        save_tree(path / "state.safetensors", self.state_dict())
+        pointer = folder / "latest.json"
+        tmp = folder / ".latest.json.tmp"
+        tmp.write_text(json.dumps({"dir": name, "episodes": self.episodes}))
+        tmp.replace(pointer)
+        old = sorted(p for p in folder.glob("ep-*") if p.is_dir() and p.name != name)
+        for p in old[: max(0, len(old) - (keep - 1))]:
+            shutil.rmtree(p, ignore_errors=True)
+        self.timings["checkpoint"] += time.perf_counter() - start
+        return path
+
+    def load(self, path: str | Path) -> NavigationTrainer:
+        """Restore a checkpoint folder written by :meth:`save`."""
+        path = Path(path)
+        self.load_state_dict(load_tree(path / "state.safetensors"))
+        self.low.load_buffer(path / "buffer_low")
+        if self.hierarchical:
+            self.high.load_buffer(path / "buffer_high")
+        log.info("resumed from %s (%d episodes)", path, self.episodes)
+        return self

@@ -1,0 +1,134 @@
+"""Rewards of Section 5.4.1 and the bookkeeping of options (subgoals, Eq. 4) for B robots.
+
+Rewards (:class:`Rewards`):
+
+* extrinsic ``r^e`` (what the whole agent maximises): the env's ``+2`` at the target and ``-1``
+  on a collision (both end the episode, :class:`RatLabEnv`), plus ``node_change = -0.05`` on
+  every step whose best-matching PC-GWR node differs from the previous step's
+  (:func:`extrinsic_reward`);
+* intrinsic ``r^i`` (what the low level maximises for its subgoal ``g``): ``-1`` on a collision,
+  else ``+0.2`` when the step ends in node ``g``, else ``-0.01`` (:func:`intrinsic_reward`).
+  The three cases are exclusive: a collision leaves the robot where it was, so it could
+  otherwise count as "reaching" a subgoal that is the current node.
+
+An option (:class:`OptionTracker`) starts when the high level picks ``g`` in state ``s_0`` and
+runs at least one low-level step. It ends when a step ends in node ``g`` (reached), when the
+episode ends (target, collision, ``max_steps``), or after ``option_steps`` (100) steps without
+reaching ``g``. Its high-level transition is ``(s_0, g, R, s_M)`` with
+``R = sum_{k<M} gamma^k r^e_k`` and ``steps_to_next_obs = M``, so the learner discounts the
+bootstrap by ``gamma^M`` (see :mod:`navhrl.losses.ddqn`). ``s_0`` is copied when the option
+starts and never overwritten by later states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict
+
+__all__ = ["Rewards", "extrinsic_reward", "intrinsic_reward", "OptionTracker"]
+
+
+@dataclass(frozen=True)
+class Rewards:
+    """The reward numbers of Section 5.4.1 that the agent adds to the env's ``+2 / -1``."""
+
+    node_change: float = -0.05  # extrinsic, per high-level state change
+    subgoal: float = 0.2  # intrinsic, subgoal node reached
+    collision: float = -1.0  # intrinsic, collision
+    step: float = -0.01  # intrinsic, every other step
+
+
+def extrinsic_reward(
+    env_reward: torch.Tensor, node: torch.Tensor, next_node: torch.Tensor, rewards: Rewards
+) -> torch.Tensor:
+    """``r^e [B]``: the env's reward ``[B]`` (+2 target, -1 collision, else 0) plus
+    ``rewards.node_change`` where the PC-GWR node changed."""
+    return env_reward + rewards.node_change * (next_node != node).to(env_reward.dtype)
+
+
+def intrinsic_reward(
+    reached: torch.Tensor, collided: torch.Tensor, rewards: Rewards
+) -> torch.Tensor:
+    """``r^i [B]``: ``collision`` if collided, else ``subgoal`` if reached, else ``step``."""
+    out = torch.full(reached.shape, rewards.step, dtype=torch.float32, device=reached.device)
+    out = torch.where(reached, torch.full_like(out, rewards.subgoal), out)
+    return torch.where(collided, torch.full_like(out, rewards.collision), out)
+
+
+class OptionTracker:
+    """The in-flight option of each of ``batch`` robots.
+
+    Per robot: ``active``, the start state ``start_cells`` (s_0) and ``start_node``, the subgoal
+    ``subgoal`` (g), the discounted extrinsic return ``ret`` (R) and the length ``steps`` (M).
+    """
+
+    def __init__(self, batch: int, n_cells: int, gamma: float, device: torch.device | str = "cpu"):
+        self.gamma = float(gamma)
+        dev = torch.device(device)
+        self.active = torch.zeros(batch, dtype=torch.bool, device=dev)
+        self.start_cells = torch.zeros(batch, n_cells, device=dev)
+        self.start_node = torch.zeros(batch, dtype=torch.long, device=dev)
+        self.subgoal = torch.zeros(batch, dtype=torch.long, device=dev)
+        self.ret = torch.zeros(batch, device=dev)
+        self.steps = torch.zeros(batch, dtype=torch.long, device=dev)
+
+    def begin(
+        self, mask: torch.Tensor, cells: torch.Tensor, node: torch.Tensor, subgoal: torch.Tensor
+    ) -> None:
+        """Start options where ``mask``: copy ``s_0`` (cells ``[B, C]``, node ``[B]``), set
+        ``g = subgoal[B]``, ``R = 0``, ``M = 0``."""
+        if bool((self.active & mask).any()):
+            raise RuntimeError("an option was started for a robot whose option has not ended")
+        self.start_cells[mask] = cells[mask].detach().clone()
+        self.start_node[mask] = node[mask]
+        self.subgoal[mask] = subgoal[mask]
+        self.ret[mask] = 0.0
+        self.steps[mask] = 0
+        self.active |= mask
+
+    def record(self, extrinsic: torch.Tensor) -> None:
+        """One low-level step of every active option: ``R += gamma^M * r^e``, ``M += 1``."""
+        if not bool(self.active.all()):
+            raise RuntimeError("every robot must have an option before it steps")
+        self.ret += extrinsic * self.gamma ** self.steps.to(self.ret.dtype)
+        self.steps += 1
+
+    def end(
+        self,
+        mask: torch.Tensor,
+        next_cells: torch.Tensor,
+        terminated: torch.Tensor,
+        done: torch.Tensor,
+    ) -> TensorDict:
+        """End the options where ``mask``; return their high-level transitions ``[n]``:
+        ``place_cells = s_0``, ``action = g``, ``steps_to_next_obs = M`` and ``next``:
+        ``place_cells = s_M``, ``reward = R``, ``terminated`` / ``done`` of the episode."""
+        idx = mask.nonzero()[:, 0]
+        n = len(idx)
+        out = TensorDict(
+            place_cells=self.start_cells[idx].clone(),
+            pc_node=self.start_node[idx].clone(),
+            action=self.subgoal[idx].clone(),
+            steps_to_next_obs=self.steps[idx, None].clone(),
+            next=TensorDict(
+                place_cells=next_cells[idx].detach().clone(),
+                reward=self.ret[idx, None].clone(),
+                terminated=terminated[idx].reshape(n, 1).clone(),
+                done=done[idx].reshape(n, 1).clone(),
+                batch_size=[n],
+            ),
+            batch_size=[n],
+        )
+        self.active[idx] = False
+        return out
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {k: getattr(self, k).clone() for k in self._FIELDS}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for k in self._FIELDS:
+            getattr(self, k).copy_(state[k])
+
+    _FIELDS = ("active", "start_cells", "start_node", "subgoal", "ret", "steps")

@@ -1,0 +1,87 @@
+"""Save and load nested training state (no pickle): tensors in a safetensors file, the structure
+and every non-tensor value (counters, optimiser hyper-parameters, lists) in its JSON header.
+
+``save_tree(path, {"low": learner.state_dict(), "rng": torch.get_rng_state(), "episodes": 12})``
+writes atomically (temporary file, then rename); ``load_tree(path)`` returns the same structure
+with the same Python types (dicts with non-string keys, e.g. an optimiser's ``state``, tuples and
+``torch.Size`` included).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+
+__all__ = ["save_tree", "load_tree"]
+
+_KEY = "navhrl_tree"
+
+
+def _encode(value: Any, tensors: dict[str, torch.Tensor]) -> Any:
+    if isinstance(value, torch.Tensor):
+        key = str(len(tensors))
+        tensors[key] = value.detach().cpu().contiguous().clone()
+        return {"__t": key}
+    if isinstance(value, torch.Size):
+        return {"__size": list(value)}
+    if isinstance(value, dict):
+        if all(isinstance(k, str) for k in value):
+            return {"__d": {k: _encode(v, tensors) for k, v in value.items()}}
+        return {"__kd": [[_encode(k, tensors), _encode(v, tensors)] for k, v in value.items()]}
+    if isinstance(value, tuple):
+        return {"__tu": [_encode(v, tensors) for v in value]}
+    if isinstance(value, list):
+        return {"__l": [_encode(v, tensors) for v in value]}
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    raise TypeError(f"cannot store a {type(value).__name__} in a training checkpoint")
+
+
+def _decode(value: Any, tensors: dict[str, torch.Tensor]) -> Any:
+    if not isinstance(value, dict):
+        return value
+    ((tag, body),) = value.items()
+    if tag == "__t":
+        return tensors[body]
+    if tag == "__size":
+        return torch.Size(body)
+    if tag == "__d":
+        return OrderedDict((k, _decode(v, tensors)) for k, v in body.items())
+    if tag == "__kd":
+        return OrderedDict((_decode(k, tensors), _decode(v, tensors)) for k, v in body)
+    if tag == "__tu":
+        return tuple(_decode(v, tensors) for v in body)
+    if tag == "__l":
+        return [_decode(v, tensors) for v in body]
+    raise ValueError(f"unknown tag {tag!r} in a training checkpoint")
+
+
+def save_tree(path: str | Path, tree: Any) -> Path:
+    """Write ``tree`` (nested dicts, lists, tuples of tensors and JSON values) to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors: dict[str, torch.Tensor] = {}
+    skeleton = _encode(tree, tensors)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    save_file(tensors, str(tmp), metadata={_KEY: json.dumps(skeleton)})
+    os.replace(tmp, path)
+    return path
+
+
+def load_tree(path: str | Path) -> Any:
+    """The structure :func:`save_tree` wrote."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no training checkpoint at {path}")
+    with safe_open(str(path), framework="pt") as f:
+        header = f.metadata() or {}
+    if _KEY not in header:
+        raise ValueError(f"{path} is not a navhrl training checkpoint")
+    return _decode(json.loads(header[_KEY]), load_file(str(path)))

@@ -1,0 +1,226 @@
+"""The real encoders, precomputed on a fine pose grid (a throughput option for Section 5.4).
+
+Rendering a panorama and running the hierarchical SFA on it costs about 0.5 + 1-3 ms per frame
+on a CPU core, far more than the Q-networks. But the agent's state depends only on the pose, and
+only 8 headings ever occur (every compass action turns the robot to its direction; with
+``NavigationEnv(start_heading="compass")`` the start heading is one of them too). So
+:class:`PoseCodeCache` renders every position of a square raster (step ``spacing``, covering the
+arena's bounding box) at the 8 compass headings once, runs the trained place-cell network and
+the PC-GWR on those frames, and stores ``place_cells [nx, ny, 8, C]`` and ``pc_node [nx, ny, 8]``.
+A lookup returns the values of the nearest grid pose: exact at grid poses (the same numbers the
+live ``EncoderTransform`` + ``MapTransform`` produce there), and off-grid within
+``spacing / sqrt(2)`` in position. Grid points that are not in free space take the values of the
+nearest free grid point (the robot never stands there; they can only be the nearest point of a
+pose near a wall on a coarse grid).
+
+:class:`CachedNavigationEnv` is :class:`NavigationEnv` whose observations come from the cache:
+``place_cells``, ``pc_node``, ``pose``, ``at_target``, ``collided`` and no ``pixels``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+from tensordict import TensorDict
+from torch import nn
+from torchrl.data import Binary, Categorical, Composite, Unbounded
+from tqdm.auto import tqdm
+
+from navhrl.envs.motion import COMPASS_NAMES
+from navhrl.envs.navigation_env import NavigationEnv, compass_index
+from navhrl.envs.renderer import PanoramaRenderer
+from navhrl.envs.world import World
+
+__all__ = ["PoseCodeCache", "CachedNavigationEnv"]
+
+N_HEADINGS = len(COMPASS_NAMES)
+
+
+class PoseCodeCache:
+    """Place cells and PC-GWR nodes of the 8 compass headings at every point of a square raster.
+
+    Args:
+        origin: ``(x, y)`` of grid point ``(0, 0)``.
+        spacing: distance between neighbouring grid points.
+        cells: ``[nx, ny, 8, C]`` place-cell activities; heading ``k`` is ``k * 45`` degrees.
+        nodes: ``[nx, ny, 8]`` best-matching PC-GWR node of ``cells``.
+        free: ``[nx, ny]`` whether the grid point is in free space (else values were copied).
+    """
+
+    def __init__(
+        self,
+        origin: tuple[float, float],
+        spacing: float,
+        cells: torch.Tensor,
+        nodes: torch.Tensor,
+        free: torch.Tensor,
+    ) -> None:
+        if cells.ndim != 4 or cells.shape[2] != N_HEADINGS:
+            raise ValueError(f"cells must be [nx, ny, {N_HEADINGS}, C], got {tuple(cells.shape)}")
+        if nodes.shape != cells.shape[:3] or free.shape != cells.shape[:2]:
+            raise ValueError("nodes must be [nx, ny, 8] and free [nx, ny], matching cells")
+        self.origin = (float(origin[0]), float(origin[1]))
+        self.spacing = float(spacing)
+        self.cells, self.nodes, self.free = cells.float(), nodes.long(), free.bool()
+
+    @property
+    def n_cells(self) -> int:
+        return self.cells.shape[-1]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.cells.shape[0], self.cells.shape[1]
+
+    def to(self, device: torch.device | str) -> PoseCodeCache:
+        return PoseCodeCache(
+            self.origin,
+            self.spacing,
+            self.cells.to(device),
+            self.nodes.to(device),
+            self.free.to(device),
+        )
+
+    @staticmethod
+    def grid_positions(world: World, spacing: float) -> tuple[torch.Tensor, tuple[int, int]]:
+        """Raster positions ``[nx, ny, 2]`` over the world's bounding box, both ends included."""
+        if spacing <= 0:
+            raise ValueError(f"cache spacing must be > 0, got {spacing}")
+        x0, y0, x1, y1 = world.bounds
+        nx = int(math.floor((x1 - x0) / spacing + 1e-9)) + 1
+        ny = int(math.floor((y1 - y0) / spacing + 1e-9)) + 1
+        xs = x0 + spacing * torch.arange(nx, dtype=torch.float64)
+        ys = y0 + spacing * torch.arange(ny, dtype=torch.float64)
+        gx, gy = torch.meshgrid(xs, ys, indexing="ij")
+        return torch.stack([gx, gy], -1).float(), (nx, ny)
+
+    @classmethod
+    @torch.no_grad()
+    def build(
+        cls,
+        renderer: PanoramaRenderer,
+        encoder: nn.Module,
+        gwr: nn.Module,
+        spacing: float,
+        batch: int = 512,
+        progress: bool = False,
+    ) -> PoseCodeCache:
+        """Render, encode and localize every free grid pose (the real networks, no shortcut)."""
+        world = renderer.world
+        grid, (nx, ny) = cls.grid_positions(world, spacing)
+        flat = grid.reshape(-1, 2)
+        free = (world.clearance(flat.to(world.device)) > 0).cpu()
+        if not free.any():
+            raise ValueError(f"no grid point with spacing {spacing} lies in free space")
+        pos = flat[free].repeat_interleave(N_HEADINGS, 0)
+        heading = torch.arange(N_HEADINGS).repeat(int(free.sum())) * (2 * math.pi / N_HEADINGS)
+        parts = []
+        for i in tqdm(range(0, len(pos), batch), desc="pose-grid cache", disable=not progress):
+            frames = renderer.render(
+                pos[i : i + batch].to(world.device), heading[i : i + batch].to(world.device)
+            )
+            parts.append(encoder(frames).float().cpu())
+        free_cells = torch.cat(parts).reshape(-1, N_HEADINGS, parts[0].shape[-1])
+        # grid points outside free space copy their nearest free grid point
+        free_idx = free.nonzero()[:, 0]
+        nearest = torch.empty(len(flat), dtype=torch.long)
+        for i in range(0, len(flat), 4096):
+            d = torch.cdist(flat[i : i + 4096], flat[free_idx])
+            nearest[i : i + 4096] = free_idx[d.argmin(-1)]
+        rank = torch.full((len(flat),), -1, dtype=torch.long)
+        rank[free_idx] = torch.arange(len(free_idx))
+        cells = free_cells[rank[nearest]].reshape(nx, ny, N_HEADINGS, -1)
+        nodes = gwr(cells.reshape(-1, cells.shape[-1])).reshape(nx, ny, N_HEADINGS)
+        x0, y0, _, _ = world.bounds
+        return cls((x0, y0), spacing, cells, nodes.cpu(), free.reshape(nx, ny))
+
+    def index(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Grid indices ``(i, j, k)`` of the nearest grid pose of positions ``[..., 2]`` and
+        headings ``[...]``."""
+        nx, ny = self.shape
+        i = torch.round((pos[..., 0] - self.origin[0]) / self.spacing).long().clamp(0, nx - 1)
+        j = torch.round((pos[..., 1] - self.origin[1]) / self.spacing).long().clamp(0, ny - 1)
+        return i, j, compass_index(heading)
+
+    def lookup(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(place_cells [..., C], pc_node [...])`` at the nearest grid pose."""
+        i, j, k = self.index(pos, heading)
+        return self.cells[i, j, k], self.nodes[i, j, k]
+
+    def save(self, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
+        """Write the cache as safetensors (temporary file, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        header = {"origin": f"{self.origin[0]!r},{self.origin[1]!r}", "spacing": repr(self.spacing)}
+        header.update({k: str(v) for k, v in (meta or {}).items()})
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        tensors = {
+            "cells": self.cells.contiguous(),
+            "nodes": self.nodes.contiguous(),
+            "free": self.free.contiguous(),
+        }
+        save_file({k: v.cpu() for k, v in tensors.items()}, str(tmp), metadata=header)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> PoseCodeCache:
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt") as f:
+            header = f.metadata() or {}
+        tensors = load_file(str(path))
+        ox, oy = (float(v) for v in header["origin"].split(","))
+        return cls(
+            (ox, oy), float(header["spacing"]), tensors["cells"], tensors["nodes"], tensors["free"]
+        )
+
+
+class CachedNavigationEnv(NavigationEnv):
+    """:class:`NavigationEnv` whose observations are looked up in a :class:`PoseCodeCache`
+    instead of rendered and encoded: ``place_cells``, ``pc_node``, ``pose``, ``at_target``,
+    ``collided``. Dynamics, rewards and termination are RatLabEnv's.
+
+    Args:
+        cache: the pose-grid cache of the trained place-cell network and PC-GWR.
+        n_nodes: number of PC-GWR nodes (the ``pc_node`` spec).
+        *args, **kwargs: passed to :class:`NavigationEnv` (``start_heading`` defaults to
+            ``"compass"``, which keeps the first observation of an episode exact too).
+    """
+
+    def __init__(self, cache: PoseCodeCache, n_nodes: int, *args, **kwargs) -> None:
+        self.n_nodes = int(n_nodes)
+        self.cache = cache
+        super().__init__(*args, **kwargs)
+        self.cache = cache.to(self.device)
+
+    def _make_specs(self) -> None:
+        super()._make_specs()
+        bs, dev = self.batch_size, self.device
+        self.observation_spec = Composite(
+            place_cells=Unbounded(shape=(*bs, self.cache.n_cells), dtype=torch.float32, device=dev),
+            pc_node=Categorical(n=self.n_nodes, shape=bs, dtype=torch.int64, device=dev),
+            pose=Unbounded(shape=(*bs, 3), dtype=torch.float32, device=dev),
+            at_target=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            collided=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            shape=bs,
+            device=dev,
+        )
+
+    def _observation(self, collided: torch.Tensor) -> TensorDict:
+        cells, node = self.cache.lookup(self._pos, self._heading)
+        pose = torch.cat([self._pos, self._heading[:, None]], -1)
+        at_target = (self._pos - self.target).norm(dim=-1, keepdim=True) <= self.target_radius
+        return TensorDict(
+            place_cells=cells,
+            pc_node=node,
+            pose=pose,
+            at_target=at_target,
+            collided=collided[:, None],
+            batch_size=self.batch_size,
+            device=self.device,
+        )

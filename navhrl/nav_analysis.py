@@ -1,0 +1,95 @@
+"""Results of a navigation run (Section 5.4.2): convergence, Table 1 and Table 2.
+
+Convergence episode (:func:`convergence_episode`): the *plateau* is the mean greedy evaluation
+reward of the last ``window`` evaluations. The run has converged if the plateau's mean success
+rate is at least ``min_success``; its convergence episode is then the first evaluation episode
+from which every later evaluation reward stays within ``tol * |plateau|`` (10%) of the plateau.
+A run that does not reach the target on its plateau has no convergence episode (``None``, the
+"-" of Table 2's D-DQN (44K) row).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+__all__ = ["convergence_episode", "table1_markdown", "table1_columns", "table2_row"]
+
+
+def convergence_episode(
+    episodes: Sequence[int],
+    rewards: Sequence[float],
+    success: Sequence[float],
+    tol: float = 0.1,
+    window: int = 5,
+    min_success: float = 0.9,
+) -> int | None:
+    """The first evaluation episode after which the reward stays within ``tol`` of its final
+    plateau (see the module docstring), or ``None`` if the run did not converge."""
+    if not (len(episodes) == len(rewards) == len(success)):
+        raise ValueError("episodes, rewards and success must have the same length")
+    if not episodes:
+        return None
+    w = max(1, min(int(window), len(rewards)))
+    plateau = sum(rewards[-w:]) / w
+    if sum(success[-w:]) / w < min_success:
+        return None
+    band = tol * abs(plateau)
+    first = len(rewards) - 1
+    for k in range(len(rewards) - 1, -1, -1):
+        if abs(rewards[k] - plateau) > band:
+            break
+        first = k
+    return int(episodes[first])
+
+
+def table1_columns(table: Sequence[dict[str, Any]], n_columns: int) -> list[dict[str, Any]]:
+    """Up to ``n_columns`` recorded subgoal choices, evenly spread over training (the last one
+    always included; the one before training skipped when there is more than one)."""
+    rows = [r for r in table if r["episode"] > 0] or list(table)
+    if len(rows) <= n_columns:
+        return list(rows)
+    step = (len(rows) - 1) / (n_columns - 1)
+    picks = sorted({round(i * step) for i in range(n_columns)})
+    return [rows[i] for i in picks]
+
+
+def table1_markdown(columns: Sequence[dict[str, Any]]) -> str:
+    """Table 1: the subgoal H_DQN picks at each PC-GWR node (nodes numbered from 1 as in the
+    paper and in Figures 7 and 10) at several points of training."""
+    if not columns:
+        return "(no subgoal choices recorded)\n"
+    n = len(columns[0]["subgoals"])
+    head = "| PC-GWR node | " + " | ".join(f"episode {c['episode']}" for c in columns) + " |"
+    sep = "|---" * (len(columns) + 1) + "|"
+    lines = [head, sep]
+    for node in range(n):
+        picks = " | ".join(str(c["subgoals"][node] + 1) for c in columns)
+        lines.append(f"| {node + 1} | {picks} |")
+    return "\n".join(lines) + "\n"
+
+
+def table2_row(
+    history: Sequence[dict[str, Any]],
+    n_subgoals: int,
+    tol: float = 0.1,
+    window: int = 5,
+    min_success: float = 0.9,
+) -> dict[str, Any]:
+    """Table 2's columns for one run: subgoal number, convergence episode, final reward (the
+    plateau), average trajectory length and success rate over the last ``window`` evaluations."""
+    episodes = [r["episode"] for r in history]
+    rewards = [r["reward"] for r in history]
+    success = [r["success"] for r in history]
+    w = max(1, min(window, len(history)))
+    last = history[-w:]
+    return {
+        "subgoals": n_subgoals,
+        "episodes": episodes[-1] if episodes else 0,
+        "convergence_episode": convergence_episode(
+            episodes, rewards, success, tol, window, min_success
+        ),
+        "final_reward": sum(r["reward"] for r in last) / w,
+        "avg_trajectory_length": sum(r["length"] for r in last) / w,
+        "success_rate": sum(r["success"] for r in last) / w,
+    }

@@ -1,0 +1,262 @@
+"""Stage ``navigate``: goal-directed navigation with the hierarchical D-DQN over the PC-GWR
+(``agent=hrl``) or the flat D-DQN baseline (``agent=ddqn``) (Section 4.3 / 5.4).
+
+It builds the place-cell network and the PC-GWR (cached by the ``cells`` and ``maps`` stages),
+the observation path (``agent.encoding``: ``cache`` = the pose-grid cache of the real encoder,
+``live`` = render + encode every step), trains the agent with periodic greedy evaluations from
+the fixed start, and writes to the run folder:
+
+* ``learning_curve.csv`` and ``figure9.png``: evaluation reward (and success rate) vs episodes;
+* ``table1.md`` / ``table1.csv``: H_DQN's subgoal at each PC-GWR node at several training points;
+* ``table2.md``: convergence episode, final reward, average trajectory length (and success);
+* ``figure10.png`` and ``trajectory.json``: the last greedy trajectory over the arena and map;
+* ``checkpoints/``: resumable training state (rerun with the same ``hydra.run.dir`` to continue);
+* ``summary.json``: all of the above plus timings and throughput.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import Compose, EnvBase, TransformedEnv
+
+from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
+from navhrl.config import AgentConfig
+from navhrl.envs.navigation_env import NavigationEnv
+from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.io import atomic_write_text, write_json
+from navhrl.map_analysis import node_regions
+from navhrl.nav_analysis import table1_columns, table1_markdown, table2_row
+from navhrl.stages.cells import trained_encoders
+from navhrl.stages.common import make_renderer
+from navhrl.stages.maps import trained_maps
+from navhrl.transforms import EncoderTransform, MapTransform
+from navhrl.viz import save_figure
+from navhrl.viz_navigation import figure9, figure10
+
+__all__ = ["navigate_stage", "navigation_setup", "agent_config", "PAPER_EPISODES"]
+
+log = logging.getLogger(__name__)
+
+#: the length of Figure 9's curves
+PAPER_EPISODES = 44_000
+
+
+def agent_config(cfg: DictConfig) -> AgentConfig:
+    """The typed ``agent`` config group (an :class:`AgentConfig`)."""
+    agent = OmegaConf.to_object(cfg.agent)
+    if isinstance(agent, AgentConfig):
+        return agent
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(AgentConfig), cfg.agent))
+
+
+def pose_cache(cfg: DictConfig, renderer, encoder, gwr, folder: Path) -> PoseCodeCache:
+    """The pose-grid cache of this encoder and map, built once and stored next to the map."""
+    spacing = float(cfg.agent.cache_spacing)
+    path = folder / f"pose_cache-{spacing:g}.safetensors"
+    if path.is_file():
+        cache = PoseCodeCache.load(path)
+        log.info("pose-grid cache loaded from %s", path)
+        return cache
+    start = time.perf_counter()
+    cache = PoseCodeCache.build(renderer, encoder, gwr, spacing, progress=cfg.progress)
+    seconds = time.perf_counter() - start
+    cache.save(path, {"build_seconds": f"{seconds:.1f}"})
+    frames = int(cache.free.sum()) * 8
+    log.info("pose-grid cache: %d frames in %.0f s -> %s", frames, seconds, path)
+    return cache
+
+
+def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
+    """Everything the trainer needs from the earlier stages: an env factory, the sizes, the
+    nodes' prototypes, the cell statistics and the map for the figures."""
+    nets, _, _ = trained_encoders(cfg)
+    maps, data, folder = trained_maps(cfg)
+    pc_net, gwr = nets["place_cells"], maps["pc_gwr"]
+    renderer = make_renderer(cfg)
+    world = renderer.world
+    env_kw = {
+        k: cfg.env[k]
+        for k in (
+            "step_size",
+            "body_radius",
+            "max_steps",
+            "target_radius",
+            "goal_reward",
+            "collision_reward",
+        )
+    }
+    encoding = cfg.agent.encoding
+    if encoding not in ("cache", "live"):
+        raise ValueError(f"agent.encoding must be 'cache' or 'live', got {encoding!r}")
+    cache = pose_cache(cfg, renderer, pc_net, gwr, folder) if encoding == "cache" else None
+
+    def make_env(batch: int, start_mode: str, seed: int) -> EnvBase:
+        common = {
+            "batch_size": batch,
+            "device": cfg.device,
+            "seed": seed,
+            "start_mode": start_mode,
+            "renderer": renderer,
+            **env_kw,
+        }
+        if cache is not None:
+            return CachedNavigationEnv(cache, gwr.n_nodes, world, **common)
+        env = NavigationEnv(world, **common)
+        return TransformedEnv(
+            env,
+            Compose(
+                EncoderTransform(pc_net, "pixels", "place_cells"),
+                MapTransform(gwr, "place_cells", "pc_node"),
+            ),
+        )
+
+    cells = data["pc_cells"].float()
+    # input statistics over the states the agent visits: all free poses of the cache, else the
+    # exploration frames
+    states = cells if cache is None else cache.cells[cache.free].reshape(-1, cache.n_cells)
+    nodes = gwr(cells)
+    regions = node_regions(nodes, data["pc_pose"][:, :2].float(), gwr.n_nodes)
+    return {
+        "make_env": make_env,
+        "n_cells": int(cells.shape[-1]),
+        "n_nodes": int(gwr.n_nodes),
+        "node_cells": gwr.weights.detach().float().clone(),
+        "cell_stats": (states.mean(0), states.std(0)),
+        "world": world,
+        "centroid": regions["centroid"],
+        "edges": gwr.edges,
+        "cache": cache,
+    }
+
+
+def _csv(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return ""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _table2_markdown(label: str, row: dict[str, Any]) -> str:
+    conv = row["convergence_episode"]
+    return (
+        "| Paradigm | Subgoal Number | Convergence Episodes | Reward | Avg. Trajectory Length "
+        "| Success | Episodes |\n|---|---|---|---|---|---|---|\n"
+        f"| {label} | {row['subgoals']} | {'-' if conv is None else conv} "
+        f"| {row['final_reward']:.2f} | {row['avg_trajectory_length']:.1f} "
+        f"| {row['success_rate']:.2f} | {row['episodes']} |\n"
+    )
+
+
+def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """Train (or resume) the agent, evaluate it, write Figures 9-10 and Tables 1-2."""
+    agent = agent_config(cfg)
+    setup = navigation_setup(cfg)
+    trainer = NavigationTrainer(
+        agent,
+        setup["make_env"],
+        setup["n_cells"],
+        setup["n_nodes"],
+        setup["node_cells"],
+        setup["cell_stats"],
+        cfg.device,
+        cfg.progress,
+    )
+    ckpt_dir = run_dir / "checkpoints"
+    resumed_from = latest_checkpoint(ckpt_dir) if agent.resume else None
+    if resumed_from is not None:
+        trainer.load(resumed_from)
+    start_episodes, start_steps = trainer.episodes, trainer.env_steps
+
+    def on_eval(row: dict[str, Any]) -> None:
+        atomic_write_text(run_dir / "learning_curve.csv", _csv(trainer.history))
+        log.info(
+            "eval @%d: reward %.2f success %.2f length %.0f eps %.2f",
+            row["episode"],
+            row["reward"],
+            row["success"],
+            row["length"],
+            row["eps_low"],
+        )
+
+    start = time.perf_counter()
+    history = trainer.train(agent.episodes, ckpt_dir, on_eval)
+    wall = time.perf_counter() - start
+    atomic_write_text(run_dir / "learning_curve.csv", _csv(history))
+    label = "HRL" if trainer.hierarchical else "D-DQN"
+    n_sub = setup["n_nodes"] if trainer.hierarchical else 0
+    table2 = table2_row(
+        history, n_sub, agent.convergence_tol, agent.convergence_window, agent.success_threshold
+    )
+    save_figure(
+        figure9(
+            history,
+            label,
+            table2["convergence_episode"],
+            agent.phase1_episodes if trainer.hierarchical else 0,
+        ),
+        run_dir / "figure9.png",
+    )
+    columns = table1_columns(trainer.subgoal_table, agent.table1_columns)
+    atomic_write_text(run_dir / "table1.md", table1_markdown(columns))
+    atomic_write_text(
+        run_dir / "table1.csv",
+        _csv(
+            [
+                {
+                    "episode": c["episode"],
+                    **{f"node_{k + 1}": g + 1 for k, g in enumerate(c["subgoals"])},
+                }
+                for c in trainer.subgoal_table
+            ]
+        ),
+    )
+    atomic_write_text(run_dir / "table2.md", _table2_markdown(label, table2))
+    write_json(run_dir / "trajectory.json", trainer.last_trajectory)
+    save_figure(
+        figure10(setup["world"], trainer.last_trajectory, setup["centroid"], setup["edges"]),
+        run_dir / "figure10.png",
+    )
+    new_steps, new_episodes = trainer.env_steps - start_steps, trainer.episodes - start_episodes
+    t = trainer.timings
+    train_s = t["act_env"] + t["learn"]
+    throughput = {
+        "wall_seconds": wall,
+        "new_episodes": new_episodes,
+        "new_env_steps": new_steps,
+        "env_steps_per_s": new_steps / wall if wall > 0 else math.nan,
+        "seconds_per_episode": wall / new_episodes if new_episodes else math.nan,
+        "timings_total_s": t,
+        "train_fraction_learning": t["learn"] / train_s if train_s > 0 else math.nan,
+    }
+    if new_episodes:
+        throughput["estimated_hours_for_paper_run"] = (
+            PAPER_EPISODES * throughput["seconds_per_episode"] / 3600
+        )
+    summary = {
+        "stage": "navigate",
+        "agent": cfg.agent.kind,
+        "encoding": agent.encoding,
+        "resumed_from": None if resumed_from is None else str(resumed_from),
+        "subgoals": setup["n_nodes"],
+        "table2": table2,
+        "final_eval": history[-1] if history else None,
+        "table1_episodes": [c["episode"] for c in columns],
+        "throughput": throughput,
+        "figures": ["figure9.png", "figure10.png"],
+        "tables": ["table1.md", "table2.md"],
+        "files": ["learning_curve.csv", "table1.csv", "trajectory.json", "checkpoints/"],
+    }
+    write_json(run_dir / "summary.json", summary)
+    log.info("navigate: %s", table2)
+    return summary

@@ -1,0 +1,87 @@
+"""Small navigation worlds for the agent tests.
+
+``coordinate_cache`` is a pose-grid cache whose "place cells" are known functions of the pose
+(normalised x and y) and whose map nodes are vertical bands of the arena: it makes the reward and
+checkpoint tests independent of SFA training. The learning test uses real encoders instead.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from navhrl.config import AgentConfig, LevelConfig
+from navhrl.envs import Layout, PanoramaRenderer, World
+from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+
+CORRIDOR = Layout(
+    name="corridor",
+    boundary=((0, 0), (10, 0), (10, 4), (0, 4)),
+    start=(2.0, 2.0),
+    target=(8.0, 2.0),
+)
+
+
+def coordinate_cache(world: World, spacing: float, bands: int, n_cells: int = 4) -> PoseCodeCache:
+    """Cells ``[x / X, y / Y, 0, ...]`` and nodes ``floor(bands * x / X)`` at every grid pose."""
+    grid, (nx, ny) = PoseCodeCache.grid_positions(world, spacing)
+    x0, y0, x1, y1 = world.bounds
+    feat = torch.zeros(nx, ny, n_cells)
+    feat[..., 0] = (grid[..., 0] - x0) / (x1 - x0)
+    feat[..., 1] = (grid[..., 1] - y0) / (y1 - y0)
+    cells = feat[:, :, None, :].expand(nx, ny, 8, n_cells).contiguous()
+    nodes = (feat[..., 0] * bands).long().clamp(max=bands - 1)
+    nodes = nodes[:, :, None].expand(nx, ny, 8).contiguous()
+    return PoseCodeCache((x0, y0), spacing, cells, nodes, torch.ones(nx, ny, dtype=torch.bool))
+
+
+def env_factory(cache: PoseCodeCache, n_nodes: int, world: World, **env_kw):
+    renderer = PanoramaRenderer(world)
+
+    def make_env(batch: int, start_mode: str, seed: int) -> CachedNavigationEnv:
+        return CachedNavigationEnv(
+            cache,
+            n_nodes,
+            world,
+            batch_size=batch,
+            seed=seed,
+            start_mode=start_mode,
+            renderer=renderer,
+            **env_kw,
+        )
+
+    return make_env
+
+
+def small_agent(kind: str = "hrl", **overrides) -> AgentConfig:
+    """A tiny, fast agent config (the paper's learning rates and discount)."""
+    level = {"batch_size": 32, "updates_per_transition": 0.25, "warmup": 64}
+    cfg = AgentConfig(
+        kind=kind,
+        episodes=40,
+        envs=4,
+        phase1_episodes=8 if kind == "hrl" else 0,
+        phase1_option_steps=10,
+        option_steps=30,
+        high=LevelConfig(
+            hidden=[16, 16],
+            lr=5e-4,
+            buffer_size=500,
+            target_update=20,
+            eps_anneal_episodes=20,
+            **level,
+        ),
+        low=LevelConfig(
+            hidden=[32, 32],
+            lr=1e-4,
+            buffer_size=1000,
+            target_update=20,
+            eps_anneal_episodes=30,
+            **level,
+        ),
+        eval_every=10,
+        eval_episodes=2,
+        checkpoint_every=20,
+    )
+    for key, value in overrides.items():
+        setattr(cfg, key, value)
+    return cfg

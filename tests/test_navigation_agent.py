@@ -1,0 +1,328 @@
+"""The navigation agent's parts against hand computations: Double-DQN targets, the gamma^M option
+discount, the rewards and termination rules of Section 5.4.1, the option transitions."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from navhrl.collectors.navigation import NavigationTrainer
+from navhrl.collectors.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
+from navhrl.envs import World
+from navhrl.losses.ddqn import DoubleDQN
+from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
+from tests.nav_worlds import CORRIDOR, coordinate_cache, env_factory, small_agent
+
+GAMMA = 0.9
+
+
+def _learner(n_actions: int = 4, seed: int = 0) -> tuple[DoubleDQN, H_DQN]:
+    torch.manual_seed(seed)
+    net = H_DQN(3, n_actions, hidden=(8,))
+    learner = DoubleDQN(
+        net, ["place_cells"], n_actions, lr=1e-3, gamma=GAMMA, buffer_size=64, batch_size=4
+    )
+    with torch.no_grad():  # a target network that differs from the online one
+        for p in learner.loss.target_value_network_params.values(True, True):
+            p.add_(0.5 * torch.randn_like(p))
+    return learner, net
+
+
+def _batch(n: int, steps: torch.Tensor | None = None, seed: int = 1) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    td = TensorDict(
+        place_cells=torch.randn(n, 3, generator=g),
+        action=torch.randint(4, (n,), generator=g),
+        next=TensorDict(
+            place_cells=torch.randn(n, 3, generator=g),
+            reward=torch.randn(n, 1, generator=g),
+            terminated=torch.tensor([[i % 3 == 2] for i in range(n)]),
+            done=torch.tensor([[i % 3 == 2] for i in range(n)]),
+            batch_size=[n],
+        ),
+        batch_size=[n],
+    )
+    if steps is not None:
+        td["steps_to_next_obs"] = steps.reshape(n, 1)
+    return td
+
+
+def _hand_targets(learner: DoubleDQN, net: H_DQN, td: TensorDict, double: bool = True):
+    """``Q(s, a)`` and ``y = r + gamma^M (1 - terminated) Q^-(s', argmax_a Q(s', a))``."""
+    with torch.no_grad():
+        n = td.shape[0]
+        q = net(td["place_cells"])[torch.arange(n), td["action"]]
+        online_next = net(td["next", "place_cells"])
+        with learner.loss.target_value_network_params.to_module(learner.loss.value_network):
+            target_next = net(td["next", "place_cells"])
+        pick = (online_next if double else target_next).argmax(-1)
+        m = td.get("steps_to_next_obs", torch.ones(n, 1)).reshape(n).float()
+        alive = (~td["next", "terminated"].reshape(n)).float()
+        y = td["next", "reward"].reshape(n) + GAMMA**m * alive * target_next[torch.arange(n), pick]
+    return q, y
+
+
+def test_double_dqn_target_equals_hand_computation() -> None:
+    learner, net = _learner()
+    td = _batch(12)
+    q, y = _hand_targets(learner, net, td)
+    _, y_vanilla = _hand_targets(learner, net, td, double=False)
+    assert not torch.allclose(y, y_vanilla), "the batch must tell Double DQN from DQN"
+    out = learner.loss(td)
+    # DQNLoss writes the squared TD error per sample as "td_error"
+    assert torch.allclose(td["td_error"].reshape(-1), (q - y) ** 2, atol=1e-5)
+    assert torch.allclose(out["loss"], ((q - y) ** 2).mean(), atol=1e-5)
+
+
+def test_option_discount_is_gamma_to_the_m() -> None:
+    learner, net = _learner()
+    steps = torch.tensor([1, 3, 10, 25, 2, 7])
+    td = _batch(6, steps)
+    q, y = _hand_targets(learner, net, td)
+    learner.loss(td)
+    assert torch.allclose(td["td_error"].reshape(-1), (q - y) ** 2, atol=1e-5)
+    one_step = _batch(6)  # the same transitions discounted by gamma only must differ
+    learner.loss(one_step)
+    assert not torch.allclose(one_step["td_error"], td["td_error"])
+
+
+def test_learner_updates_and_copies_target_every_c_steps() -> None:
+    torch.manual_seed(0)
+    learner = DoubleDQN(
+        FlatDQN(3, 4, hidden=(8,)),
+        ["place_cells"],
+        4,
+        lr=1e-2,
+        gamma=GAMMA,
+        buffer_size=64,
+        batch_size=8,
+        target_update=3,
+        warmup=8,
+    )
+    learner.extend(_batch(16))
+    assert learner.credit == 16.0
+    online = learner.loss.value_network_params.flatten_keys()
+    target = learner.loss.target_value_network_params.flatten_keys()
+    weights = [k for k in online.keys() if k.endswith("weight")]  # noqa: SIM118 (a TensorDict)
+
+    def same() -> bool:
+        return all(torch.equal(online[k].data, target[k].data) for k in weights)
+
+    assert same()
+    learner.update(learner.buffer.sample())
+    assert not same()  # the target lags behind the online network
+    for _ in range(2):
+        learner.update(learner.buffer.sample())
+    assert not same()
+    learner.update(learner.buffer.sample())  # TorchRL's HardUpdate copies on the (C + 1)-th step
+    assert same() and learner.updates == 4
+
+
+def test_q_networks_shapes_and_standardize_clip() -> None:
+    cells, goal = torch.randn(5, 30), torch.nn.functional.one_hot(torch.arange(5), 14).float()
+    assert H_DQN()(cells).shape == (5, 14)
+    assert L_DQN()(cells, goal).shape == (5, 8)
+    assert FlatDQN()(cells).shape == (5, 8)
+    norm = Standardize(2).set(torch.tensor([1.0, 2.0]), torch.tensor([2.0, 0.5]), clip=3.0)
+    assert torch.allclose(
+        norm(torch.tensor([[3.0, 2.5], [100.0, -100.0]])), torch.tensor([[1.0, 1.0], [3.0, -3.0]])
+    )
+    with pytest.raises(ValueError, match="last dimension 30"):
+        H_DQN()(torch.randn(2, 29))
+
+
+# ---------------------------------------------------------------------------- rewards and options
+def test_reward_functions() -> None:
+    r = Rewards()
+    assert (r.node_change, r.subgoal, r.collision, r.step) == (-0.05, 0.2, -1.0, -0.01)
+    env_reward = torch.tensor([0.0, 2.0, -1.0, 0.0])
+    node, nxt = torch.tensor([1, 1, 2, 3]), torch.tensor([1, 2, 2, 4])
+    assert torch.allclose(
+        extrinsic_reward(env_reward, node, nxt, r), torch.tensor([0.0, 1.95, -1.0, -0.05])
+    )
+    reached = torch.tensor([False, True, True, False])
+    collided = torch.tensor([False, False, True, True])
+    assert torch.allclose(
+        intrinsic_reward(reached, collided, r), torch.tensor([-0.01, 0.2, -1.0, -1.0])
+    )
+
+
+def test_option_tracker_keeps_s0_and_discounts_the_return() -> None:
+    tracker = OptionTracker(2, 3, gamma=GAMMA)
+    s0 = torch.tensor([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    tracker.begin(torch.tensor([True, True]), s0, torch.tensor([0, 1]), torch.tensor([2, 3]))
+    s0[:] = -7.0  # the caller's state tensor is overwritten by later states
+    rewards = [torch.tensor([0.5, -0.05]), torch.tensor([-0.05, 0.0]), torch.tensor([2.0, 1.0])]
+    for r in rewards:
+        tracker.record(r)
+    with pytest.raises(RuntimeError, match="has not ended"):
+        tracker.begin(torch.tensor([True, False]), s0, torch.tensor([0, 0]), torch.tensor([0, 0]))
+    s_m = torch.full((2, 3), 9.0)
+    out = tracker.end(
+        torch.tensor([True, False]), s_m, torch.tensor([True, False]), torch.tensor([True, False])
+    )
+    assert out.shape == (1,)
+    assert torch.equal(out["place_cells"][0], torch.tensor([1.0, 2.0, 3.0]))  # s_0, not s_M
+    assert torch.equal(out["next", "place_cells"][0], s_m[0])
+    assert int(out["action"][0]) == 2 and int(out["steps_to_next_obs"][0, 0]) == 3
+    assert math.isclose(
+        float(out["next", "reward"][0, 0]), 0.5 - 0.05 * GAMMA + 2.0 * GAMMA**2, rel_tol=1e-6
+    )
+    assert bool(out["next", "terminated"][0, 0])
+    assert tracker.active.tolist() == [False, True]
+
+
+# ---------------------------------------------------------------------------- the loop's rules
+@pytest.fixture
+def corridor():
+    world = World(CORRIDOR)
+    cache = coordinate_cache(world, 0.5, bands=4)
+    return world, cache
+
+
+def _trainer(world, cache, kind="hrl", **env_kw) -> NavigationTrainer:
+    cfg = small_agent(kind, envs=1, eval_episodes=1)
+    make_env = env_factory(cache, 4, world, step_size=0.5, **env_kw)
+    return NavigationTrainer(cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0])
+
+
+def _force(trainer: NavigationTrainer, action: int, subgoal: int) -> None:
+    trainer.low.act = lambda td, explore: torch.full(td.shape, action, dtype=torch.long)
+    if trainer.high is not None:
+        trainer.high.act = lambda td, explore: torch.full(td.shape, subgoal, dtype=torch.long)
+
+
+def _place(env, start: tuple[float, float]) -> TensorDict:
+    """Reset the (single-robot) env, move the robot to ``start`` facing east, observe it."""
+    env.reset()
+    state = env.get_state()
+    state["pos"], state["heading"] = torch.tensor([start]), torch.zeros(1)
+    env.set_state(state)
+    obs = env.observe()
+    assert torch.allclose(obs["pose"][0, :2], torch.tensor(start))
+    return obs
+
+
+def _run(
+    trainer: NavigationTrainer, start: tuple[float, float], action: int, subgoal: int, steps: int
+) -> list[dict]:
+    env = trainer.env
+    obs = _place(env, start)
+    _force(trainer, action, subgoal)
+    infos = []
+    for _ in range(steps):
+        info, obs = trainer._step(env, obs, trainer.tracker, explore=True)
+        infos.append(info)
+        if bool(info["done"][0]):
+            break
+    return infos
+
+
+def test_target_gives_plus_two_and_ends_episode_and_option(corridor) -> None:
+    world, cache = corridor
+    trainer = _trainer(world, cache)
+    # start at x=5 (node 2), run east; the target (8, 2) is reached within radius 2 at x >= 6
+    infos = _run(trainer, (5.0, 2.0), action=0, subgoal=3, steps=10)
+    last = infos[-1]
+    assert bool(last["terminated"][0]) and bool(last["at_target"][0])
+    assert len(infos) == 2  # x: 5 -> 5.5 -> 6.0
+    assert math.isclose(float(last["r_e"][0]), 2.0, abs_tol=1e-6)  # no node change at x = 6
+    assert bool(last["option_end"][0]) and bool(last["low_terminated"][0])
+    high = last["high"]
+    assert high.shape == (1,) and bool(high["next", "terminated"][0, 0])
+    assert int(high["steps_to_next_obs"][0, 0]) == 2
+    # the first step went 5.0 -> 5.5: node 2 -> 2 (bands of 2.5), no penalty
+    assert float(infos[0]["r_e"][0]) == 0.0
+
+
+def test_collision_gives_minus_one_at_both_levels(corridor) -> None:
+    world, cache = corridor
+    trainer = _trainer(world, cache)
+    infos = _run(trainer, (2.0, 0.8), action=6, subgoal=0, steps=5)  # south into the wall
+    last = infos[-1]
+    assert len(infos) == 1 and bool(last["collided"][0]) and bool(last["terminated"][0])
+    assert float(last["r_e"][0]) == -1.0
+    assert float(last["r_i"][0]) == -1.0  # not +0.2, although the robot stays in its node 0
+    assert bool(last["low_terminated"][0]) and bool(last["option_end"][0])
+
+
+def test_node_change_penalty_subgoal_reward_and_step_cost(corridor) -> None:
+    world, cache = corridor
+    trainer = _trainer(world, cache)
+    # x = 2.0 is node 0 (bands of 2.5 units); going east, x = 2.5 enters node 1 = the subgoal
+    infos = _run(trainer, (2.0, 2.0), action=0, subgoal=1, steps=1)
+    info = infos[0]
+    assert int(info["node"][0]) == 0 and int(info["next_node"][0]) == 1
+    assert math.isclose(float(info["r_e"][0]), -0.05, abs_tol=1e-6)
+    assert bool(info["reached"][0]) and math.isclose(float(info["r_i"][0]), 0.2, abs_tol=1e-6)
+    assert bool(info["option_end"][0]) and not bool(info["done"][0])
+    assert bool(info["low_terminated"][0])  # the low level's episode (the option) ends
+    assert not bool(info["high"]["next", "terminated"][0, 0])  # the high level bootstraps
+    trainer2 = _trainer(world, cache)
+    infos = _run(trainer2, (5.0, 2.0), action=4, subgoal=3, steps=1)  # west, away from node 3
+    assert math.isclose(float(infos[0]["r_i"][0]), -0.01, abs_tol=1e-6)
+    assert not bool(infos[0]["option_end"][0])
+
+
+def test_option_times_out_after_option_steps(corridor) -> None:
+    world, cache = corridor
+    trainer = _trainer(world, cache, max_steps=1000)
+    trainer.episodes = trainer.cfg.phase1_episodes  # phase 2: options of up to option_steps
+    obs = _place(trainer.env, (2.0, 2.0))
+    _force(trainer, 0, 3)
+    actions = iter([2, 6] * 100)  # north, south, ...: never reaches node 3
+    trainer.low.act = lambda td, explore: torch.tensor([next(actions)])
+    ends = []
+    for _ in range(trainer.cfg.option_steps + 1):
+        info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
+        ends.append(bool(info["option_end"][0]))
+        if ends[-1]:
+            high = info["high"]
+    assert ends.index(True) == trainer.cfg.option_steps - 1  # ends on its 30th step
+    assert not bool(high["next", "terminated"][0, 0]) and int(high["steps_to_next_obs"][0, 0]) == 30
+    assert ends[-1] is False  # a new option started
+    trainer.episodes = 0  # phase 1: options of up to phase1_option_steps
+    trainer.tracker.active[:] = False
+    lengths = [
+        int(trainer._step(trainer.env, obs, trainer.tracker, True)[0]["option_end"][0])
+        for _ in range(trainer.cfg.phase1_option_steps)
+    ]
+    assert lengths == [0] * (trainer.cfg.phase1_option_steps - 1) + [1]
+
+
+def test_episode_truncated_after_max_steps(corridor) -> None:
+    world, cache = corridor
+    trainer = _trainer(world, cache, max_steps=7)
+    obs = _place(trainer.env, (2.0, 2.0))
+    _force(trainer, 0, 3)
+    actions = iter([2, 6] * 10)
+    trainer.low.act = lambda td, explore: torch.tensor([next(actions)])
+    for t in range(7):
+        info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
+        assert bool(info["done"][0]) == (t == 6)
+    assert not bool(info["terminated"][0])  # truncation: both levels bootstrap
+    assert bool(info["option_end"][0]) and not bool(info["low_terminated"][0])
+
+
+def test_flat_agent_stores_extrinsic_transitions(corridor) -> None:
+    world, cache = corridor
+    trainer = _trainer(world, cache, kind="ddqn")
+    infos = _run(trainer, (5.0, 2.0), action=0, subgoal=0, steps=10)
+    td = trainer._low_transitions(infos[-1])
+    assert set(td.keys()) == {"place_cells", "action", "next"}
+    assert float(td["next", "reward"][0, 0]) == 2.0 and bool(td["next", "terminated"][0, 0])
+
+
+def test_low_level_transition_keeps_the_subgoal(corridor) -> None:
+    world, cache = corridor
+    trainer = _trainer(world, cache)
+    infos = _run(trainer, (5.0, 2.0), action=4, subgoal=3, steps=1)
+    td = trainer._low_transitions(infos[0])
+    goal = torch.nn.functional.one_hot(torch.tensor([3]), 4).float()
+    assert torch.equal(td["subgoal"], goal) and torch.equal(td["next", "subgoal"], goal)
+    assert torch.equal(td["place_cells"], infos[0]["cells"])
+    assert torch.equal(td["next", "place_cells"], infos[0]["next_cells"])
+    assert math.isclose(float(td["next", "reward"][0, 0]), -0.01, abs_tol=1e-6)

@@ -1,0 +1,199 @@
+"""The pose-grid cache agrees with the live encoder path; training checkpoints resume exactly."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
+from navhrl.collectors.state_io import load_tree, save_tree
+from navhrl.envs import PanoramaRenderer, RatLabEnv, World
+from navhrl.envs.navigation_env import NavigationEnv, compass_index
+from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.modules import GWR, HierarchicalSFA
+from navhrl.transforms import EncoderTransform, MapTransform
+from tests.nav_worlds import CORRIDOR, coordinate_cache, env_factory, small_agent
+
+SMALL = [
+    {"grid": (63, 9), "field": (10, 8), "stride": (5, 4), "sfa_dim": 6, "output_dim": 6},
+    {"grid": (8, 2), "field": (14, 6), "stride": (7, 3), "sfa_dim": 6, "output_dim": 6},
+    {"grid": (1, 1), "field": (8, 2), "sfa_dim": 6},
+]
+
+
+@pytest.fixture(scope="module")
+def encoded_corridor():
+    """A small place-cell network and a 3-node map trained on frames of the corridor."""
+    world = World(CORRIDOR)
+    renderer = PanoramaRenderer(world)
+    env = RatLabEnv(world, batch_size=4, seed=0, renderer=renderer, step_size=0.5)
+    frames = env.rollout(30, break_when_any_done=False)["next", "pixels"]
+    net = HierarchicalSFA(5, layers=SMALL).fit(list(frames))
+    cells = net(frames.reshape(-1, *frames.shape[2:]))
+    gwr = GWR.fit_to_size(cells, 3, max_epochs=3)
+    cache = PoseCodeCache.build(renderer, net, gwr, spacing=0.5)
+    return world, renderer, net, gwr, cache
+
+
+def test_cache_equals_live_transforms_at_grid_poses(encoded_corridor) -> None:
+    world, renderer, net, gwr, cache = encoded_corridor
+    kw = {"batch_size": 2, "seed": 3, "step_size": 0.5, "start_mode": "fixed", "renderer": renderer}
+    live = TransformedEnv(
+        NavigationEnv(world, **kw),
+        Compose(
+            EncoderTransform(net, "pixels", "place_cells"),
+            MapTransform(gwr, "place_cells", "pc_node"),
+        ),
+    )
+    check_env_specs(CachedNavigationEnv(cache, gwr.n_nodes, world, **kw))
+    cached = CachedNavigationEnv(cache, gwr.n_nodes, world, **kw)
+    a, b = live.reset(), cached.reset()
+    # E, N, W, S moves of one grid step keep both robots on grid poses (start (2, 2))
+    moves = torch.tensor([[0, 2], [0, 0], [2, 0], [4, 6], [6, 4], [0, 2], [0, 2], [2, 6]])
+    checked = 0
+    for step in range(len(moves) + 1):
+        assert torch.equal(a["pose"], b["pose"])
+        assert torch.allclose(a["place_cells"], b["place_cells"], atol=1e-5), step
+        assert torch.equal(a["pc_node"], b["pc_node"]), step
+        checked += 1
+        if step == len(moves):
+            break
+        a = live.step(a.set("action", moves[step]))["next"]
+        b = cached.step(b.set("action", moves[step]))["next"]
+    assert checked == len(moves) + 1
+    # and the cache holds exactly the network's output at its grid poses
+    pos = torch.tensor([[2.0, 2.0], [7.5, 3.0], [0.5, 1.0]])
+    heading = torch.tensor([0.0, 3 * math.pi / 4, 3 * math.pi / 2])
+    cells, nodes = cache.lookup(pos, heading)
+    direct = net(renderer.render(pos, heading))
+    assert torch.allclose(cells, direct, atol=1e-5) and torch.equal(nodes, gwr(direct))
+
+
+def test_trainer_runs_on_the_live_encoder_path(encoded_corridor) -> None:
+    world, renderer, net, gwr, _ = encoded_corridor
+
+    def make_env(batch, start_mode, seed):
+        env = NavigationEnv(
+            world,
+            batch_size=batch,
+            seed=seed,
+            start_mode=start_mode,
+            renderer=renderer,
+            step_size=0.5,
+            max_steps=20,
+        )
+        return TransformedEnv(env, Compose(EncoderTransform(net), MapTransform(gwr)))
+
+    cfg = small_agent("hrl", envs=2, eval_episodes=1, phase1_episodes=0)
+    trainer = NavigationTrainer(cfg, make_env, net.output_dim, gwr.n_nodes, gwr.weights)
+    history = trainer.train(3)
+    assert trainer.episodes >= 3 and len(history) == 2 and trainer.env_steps > 0
+    assert len(trainer.low.buffer) == trainer.env_steps and len(trainer.high.buffer) >= 3
+    assert 1 <= history[-1]["length"] <= 20
+
+
+def test_cache_lookup_nearest_pose_and_roundtrip(encoded_corridor, tmp_path) -> None:
+    _, _, _, _, cache = encoded_corridor
+    i, j, k = cache.index(torch.tensor([[2.2, 1.76], [100.0, -5.0]]), torch.tensor([0.3, -0.5]))
+    assert (i.tolist(), j.tolist(), k.tolist()) == ([4, 20], [4, 0], [0, 7])
+    assert compass_index(torch.tensor([2 * math.pi - 0.1, math.pi / 4 + 0.2])).tolist() == [0, 1]
+    loaded = PoseCodeCache.load(cache.save(tmp_path / "cache.safetensors"))
+    assert loaded.origin == cache.origin and loaded.spacing == cache.spacing
+    assert torch.equal(loaded.cells, cache.cells) and torch.equal(loaded.nodes, cache.nodes)
+
+
+def test_training_state_tree_roundtrip(tmp_path) -> None:
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.randn(3))], lr=1e-3)
+    opt.param_groups[0]["params"][0].grad = torch.ones(3)
+    opt.step()
+    tree = {
+        "optim": opt.state_dict(),
+        "rng": torch.get_rng_state(),
+        "n": 3,
+        "x": float("nan"),
+        "rows": [{"a": 1.5}],
+        "size": torch.Size([2, 3]),
+        "none": None,
+    }
+    back = load_tree(save_tree(tmp_path / "s.safetensors", tree))
+    assert back["optim"]["param_groups"][0]["betas"] == (0.9, 0.999)
+    assert torch.equal(
+        back["optim"]["state"][0]["exp_avg"], opt.state_dict()["state"][0]["exp_avg"]
+    )
+    assert torch.equal(back["rng"], tree["rng"]) and back["n"] == 3 and math.isnan(back["x"])
+    assert (
+        back["size"] == torch.Size([2, 3]) and back["rows"] == [{"a": 1.5}] and back["none"] is None
+    )
+    fresh = torch.optim.Adam([torch.nn.Parameter(torch.randn(3))], lr=1e-3)
+    fresh.load_state_dict(back["optim"])
+
+
+def _trainer(kind: str) -> NavigationTrainer:
+    world = World(CORRIDOR)
+    cache = coordinate_cache(world, 0.5, bands=4)
+    make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=60)
+    return NavigationTrainer(small_agent(kind), make_env, cache.n_cells, 4, cache.cells[::6, 4, 0])
+
+
+def _snapshot(trainer: NavigationTrainer) -> dict:
+    state = trainer.state_dict()
+    state.pop("timings")
+    for learner in (trainer.low, trainer.high):
+        if learner is not None:
+            state[f"buffer_{id(learner)}"] = learner.buffer[: len(learner.buffer)]
+    return state
+
+
+def _assert_same(a, b, path="") -> None:
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            _assert_same(a[k], b[k], f"{path}/{k}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), path
+    elif hasattr(a, "keys"):  # TensorDict
+        assert (a == b).all(), path
+    elif isinstance(a, float) and math.isnan(a):
+        assert math.isnan(b), path
+    else:
+        assert a == b, path
+
+
+@pytest.mark.parametrize("kind", ["hrl", "ddqn"])
+def test_resume_continues_the_same_run(tmp_path, kind) -> None:
+    """40 episodes in one go == 20 episodes, a fresh process-like restart from the checkpoint,
+    then 20 more: the same learning curve, networks, optimisers, memories and counters."""
+    full = _trainer(kind)
+    full.train(40, tmp_path / "full")
+    part = _trainer(kind)
+    part.train(20, tmp_path / "part")  # the "killed" run's last checkpoint is at episode >= 20
+    assert part.history[-1]["episode"] >= 20 and part.episodes < 40
+    resumed = _trainer(kind)
+    ckpt = latest_checkpoint(tmp_path / "part")
+    assert ckpt is not None and ckpt.name == f"ep-{part.episodes:07d}"
+    resumed.load(ckpt)
+    resumed.train(40, tmp_path / "part")
+    assert [r["episode"] for r in resumed.history] == [r["episode"] for r in full.history]
+    names = [r["episode"] for r in full.history]
+    assert names[0] == 0 and len(names) >= 4
+    sa, sb = _snapshot(full), _snapshot(resumed)
+    bufs_a = {k: v for k, v in sa.items() if k.startswith("buffer_")}
+    bufs_b = {k: v for k, v in sb.items() if k.startswith("buffer_")}
+    for x, y in zip(bufs_a.values(), bufs_b.values(), strict=True):
+        assert (x == y).all()
+    _assert_same(
+        {k: v for k, v in sa.items() if not k.startswith("buffer_")},
+        {k: v for k, v in sb.items() if not k.startswith("buffer_")},
+    )
+    assert full.low.updates > 0
+    other = "ddqn" if kind == "hrl" else "hrl"
+    with pytest.raises(ValueError, match="another agent"):
+        _trainer(other).load(ckpt)
