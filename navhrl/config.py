@@ -13,6 +13,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from navhrl.collectors.exploration import ExplorationSpec as ExploreConfig
 from navhrl.envs.layouts import LAYOUTS, Layout
 
 __all__ = [
@@ -66,23 +67,6 @@ class EnvConfig:
     target_radius: float = 2.0
     goal_reward: float = 2.0
     collision_reward: float = -1.0
-
-
-@dataclass
-class ExploreConfig:
-    turning_frames: int = 8000
-    forward_frames: int = 10000
-    random_walk_frames: int = 0
-    robots: int = 64
-    seed: int = 0
-    speed: float = 0.4
-    wall_offset: float = 5.0
-    run_steps: list[int] = field(default_factory=lambda: [10, 60])
-    turn_deg: list[float] = field(default_factory=lambda: [180.0, 360.0])
-    turn_rate_deg: float = 8.0
-    heading_jitter_deg: float = 1.0
-    momentum: float = 0.55
-    arc_deg: float = 320.0
 
 
 @dataclass

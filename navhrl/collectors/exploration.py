@@ -36,7 +36,8 @@ FORMAT_VERSION = 2  # bump whenever the same config would produce different fram
 
 @dataclass
 class ExplorationSpec:
-    """What to collect; the numbers of Section 5.2 by default."""
+    """What to collect; the numbers of Section 5.2 by default (also the ``explore`` config
+    schema, see :mod:`navhrl.config`)."""
 
     turning_frames: int = 8000
     forward_frames: int = 10000
@@ -45,13 +46,12 @@ class ExplorationSpec:
     seed: int = 0
     speed: float = 0.4
     wall_offset: float = 5.0
-    run_steps: tuple[int, int] = (10, 60)
-    turn_deg: tuple[float, float] = (180.0, 360.0)
+    run_steps: list[int] = field(default_factory=lambda: [10, 60])
+    turn_deg: list[float] = field(default_factory=lambda: [180.0, 360.0])
     turn_rate_deg: float = 8.0
     heading_jitter_deg: float = 1.0
     momentum: float = 0.55
     arc_deg: float = 320.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("turning_frames", "forward_frames", "random_walk_frames"):
