@@ -104,6 +104,8 @@ class PanoramaRenderer:
             [self.atlas.offsets[m] for m in MATERIALS], dtype=torch.float32, device=dev
         )
         self._seg_offset = offsets[world.seg_material]  # [S]
+        v, q = world.seg_vec, world.seg_start
+        self._seg_cols = [c[:, None, None] for c in (v[:, 0], v[:, 1], q[:, 0], q[:, 1])]
         self._wall_shape = self.atlas.shapes[MATERIALS[0]]
         for m in MATERIALS:
             if self.atlas.shapes[m] != self._wall_shape:
@@ -120,17 +122,18 @@ class PanoramaRenderer:
         angle = heading[:, None] + self.column_angles  # [B, W]
         dx, dy = torch.cos(angle), torch.sin(angle)  # [B, W]
         # segment-major layout [S, B, W]: long contiguous rows vectorise better than a short S
-        ex, ey = w.seg_vec[:, 0, None, None], w.seg_vec[:, 1, None, None]  # [S, 1, 1]
-        qx = (w.seg_start[:, 0, None] - pos[None, :, 0])[..., None]  # [S, B, 1]
-        qy = (w.seg_start[:, 1, None] - pos[None, :, 1])[..., None]
+        ex, ey, sx, sy = self._seg_cols  # [S, 1, 1] each
+        qx = sx - pos[:, 0, None]  # [S, B, 1]
+        qy = sy - pos[:, 1, None]
         # p + t d = q0 + s e  =>  t = cross(q, e) / cross(d, e),  s = cross(q, d) / cross(d, e)
         inv = 1.0 / (dx * ey - dy * ex)  # +-inf for parallel rays, which then never hit
         t = (qx * ey - qy * ex) * inv
         s = (qx * dy - qy * dx) * inv
         # a miss (t <= 0, s outside [0, 1], parallel) gets a huge penalty instead of a mask:
         # arithmetic on floats is several times faster than boolean masks on the CPU
-        miss = (-s).clamp_(min=0) + (s - 1).clamp_(min=0) + (1e-6 - t).clamp_(min=0)
-        t_eff = torch.nan_to_num_(t + miss * 1e12, nan=float("inf"), posinf=float("inf"))
+        # relu(-s) + relu(s - 1) = relu(|s - 1/2| - 1/2), computed in place
+        miss = (s - 0.5).abs_().sub_(0.5).clamp_(min=0).add_((1e-6 - t).clamp_(min=0))
+        t_eff = torch.nan_to_num_(miss.mul_(1e12).add_(t), nan=float("inf"), posinf=float("inf"))
         dist, seg = t_eff.min(0)
         dist = torch.where(dist > 1e11, torch.full_like(dist, float("inf")), dist)
         s_hit = s.gather(0, seg[None])[0].clamp_(0, 1)
@@ -154,12 +157,13 @@ class PanoramaRenderer:
         row = torch.addcmul(self._row_at_zero, dist[:, None, :], self._row_slope)  # [B, H, W]
         sky_mask = (row[:, :nt] * -1e4).clamp_(0, 1)
         floor_mask = ((row[:, nt:] - tex_h) * 1e4).clamp_(0, 1)
-        idx = torch.add(wall_col, row.clamp_(0, tex_h - 1).trunc_(), alpha=tex_w)
+        # in place from here on: fresh multi-MB temporaries cost more than the arithmetic
+        idx = row.clamp_(0, tex_h - 1).trunc_().mul_(tex_w).add_(wall_col)
         # backdrop above the horizon
         sky_w = self.atlas.shapes["backdrop"][1]
         az = torch.remainder((angle * (sky_w / (2 * math.pi))).floor(), sky_w)[:, None, :]
         top = idx[:, :nt]
-        top.addcmul_(sky_mask, (az + self._sky_base) - top)
+        top.addcmul_(sky_mask, (az + self._sky_base).sub_(top))
         # floor below the horizon
         fh, fw = self.atlas.shapes["floor"]
         scale = self.floor_texels_per_unit
@@ -182,9 +186,9 @@ class PanoramaRenderer:
             .clamp_(0, fh - 1)
             .trunc_()
         )
-        floor = torch.add(fx + self.atlas.offsets["floor"], fy, alpha=fw)
+        floor = fy.mul_(fw).add_(fx).add_(self.atlas.offsets["floor"])
         bottom = idx[:, nt:]
-        bottom.addcmul_(floor_mask, floor - bottom)
+        bottom.addcmul_(floor_mask, floor.sub_(bottom))
         return idx
 
     @torch.no_grad()

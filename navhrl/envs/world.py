@@ -86,6 +86,12 @@ class World:
         self.seg_u_offset = torch.cumsum(self.seg_length, 0) - self.seg_length
         self.boxes = torch.tensor(self.layout.boxes, **kw).reshape(-1, 4)
         self.boundary = torch.tensor(boundary, **kw)
+        # even-odd test constants per boundary edge (horizontal edges never cross: slope 0)
+        b0, b1 = self.boundary, torch.roll(self.boundary, -1, 0)
+        dy = b1[:, 1] - b0[:, 1]
+        slope = torch.where(dy == 0, torch.zeros_like(dy), (b1[:, 0] - b0[:, 0]) / dy)
+        self._edges = torch.stack([b0[:, 1], b1[:, 1], b0[:, 0], slope])
+        self._box_cols = self.boxes.T.contiguous()
 
     @property
     def n_segments(self) -> int:
@@ -111,15 +117,13 @@ class World:
     def is_free(self, pos: torch.Tensor) -> torch.Tensor:
         """Inside the arena boundary and outside every box."""
         x, y = pos[..., 0:1], pos[..., 1:2]
-        b0 = self.boundary
-        b1 = torch.roll(self.boundary, -1, 0)
-        crosses = (b0[:, 1] > y) != (b1[:, 1] > y)
-        dy = torch.where(b1[:, 1] == b0[:, 1], torch.ones_like(b0[:, 1]), b1[:, 1] - b0[:, 1])
-        x_cross = b0[:, 0] + (y - b0[:, 1]) * (b1[:, 0] - b0[:, 0]) / dy
+        e = self._edges  # precomputed per boundary edge: y0, y1, x0, dx/dy
+        crosses = (e[0] > y) != (e[1] > y)
+        x_cross = torch.addcmul(e[2], y - e[0], e[3])
         inside = ((crosses & (x < x_cross)).sum(-1) % 2) == 1
         if self.boxes.numel():
-            bx = self.boxes
-            in_box = (x > bx[:, 0]) & (x < bx[:, 2]) & (y > bx[:, 1]) & (y < bx[:, 3])
+            bx = self._box_cols
+            in_box = (x > bx[0]) & (x < bx[2]) & (y > bx[1]) & (y < bx[3])
             inside = inside & ~in_box.any(-1)
         return inside
 
