@@ -33,7 +33,7 @@ class PanoramaRenderer:
         texture_seed: seed of the procedural textures.
         texels_per_unit: wall texture resolution in texels per world unit.
         floor_texels_per_unit: floor texture resolution in texels per world unit.
-        chunk: robots rendered per pass (keeps temporaries in cache; 32-64 is fastest on CPU).
+        chunk: robots rendered per pass (bounds temporary memory; 64 is fastest on CPU).
     """
 
     def __init__(
@@ -47,7 +47,7 @@ class PanoramaRenderer:
         texture_seed: int = 0,
         texels_per_unit: float = 6.4,
         floor_texels_per_unit: float = 4.0,
-        chunk: int = 32,
+        chunk: int = 64,
     ) -> None:
         if not 0 < camera_height < world.wall_height:
             raise ValueError(
@@ -154,8 +154,7 @@ class PanoramaRenderer:
         u = (hit["u"] + self.world.seg_u_offset[seg]) * self.texels_per_unit
         wall_col = (self._seg_offset[seg] + torch.remainder(u.floor(), tex_w))[:, None, :]
         # wall texture row (float, unclamped): < 0 above the wall, > tex_h below it
-        # (mul + in-place add: ~4x faster than a three-way broadcasting addcmul on the CPU)
-        row = (dist[:, None, :] * self._row_slope).add_(self._row_at_zero)  # [B, H, W]
+        row = torch.addcmul(self._row_at_zero, dist[:, None, :], self._row_slope)  # [B, H, W]
         sky_mask = (row[:, :nt] * -1e4).clamp_(0, 1)
         floor_mask = ((row[:, nt:] - tex_h) * 1e4).clamp_(0, 1)
         # in place from here on: fresh multi-MB temporaries cost more than the arithmetic
@@ -169,10 +168,24 @@ class PanoramaRenderer:
         fh, fw = self.atlas.shapes["floor"]
         scale = self.floor_texels_per_unit
         x0, y0 = self.world.bounds[:2]
-        fx = (torch.cos(angle) * scale)[:, None, :].mul(self._fd)
-        fx = fx.add_(((pos[:, 0] - x0) * scale)[:, None, None]).clamp_(0, fw - 1).trunc_()
-        fy = (torch.sin(angle) * scale)[:, None, :].mul(self._fd)
-        fy = fy.add_(((pos[:, 1] - y0) * scale)[:, None, None]).clamp_(0, fh - 1).trunc_()
+        fx = (
+            torch.addcmul(
+                ((pos[:, 0] - x0) * scale)[:, None, None],
+                torch.cos(angle)[:, None, :] * scale,
+                self._fd,
+            )
+            .clamp_(0, fw - 1)
+            .trunc_()
+        )
+        fy = (
+            torch.addcmul(
+                ((pos[:, 1] - y0) * scale)[:, None, None],
+                torch.sin(angle)[:, None, :] * scale,
+                self._fd,
+            )
+            .clamp_(0, fh - 1)
+            .trunc_()
+        )
         floor = fy.mul_(fw).add_(fx).add_(self.atlas.offsets["floor"])
         bottom = idx[:, nt:]
         bottom.addcmul_(floor_mask, floor.sub_(bottom))
