@@ -12,8 +12,11 @@ lint:
 format:
 	.venv/bin/ruff format . && .venv/bin/ruff check --fix .
 
-bench:
-	.venv/bin/python benchmarks/bench_render.py
+bench:  ## every benchmark (run alone on the machine: parallel jobs distort the timings)
+	.venv/bin/python -m benchmarks.bench_render
+	.venv/bin/python -m benchmarks.bench_gwr
+	.venv/bin/python -m benchmarks.bench_sfa
+	.venv/bin/python -m benchmarks.bench_navigate
 
 smoke:
 	.venv/bin/navhrl debug=smoke
