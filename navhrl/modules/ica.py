@@ -7,7 +7,7 @@ import warnings
 import torch
 from torch import Tensor, nn
 
-from navhrl.modules.sfa import _as_tensor, check_finite, load_resizable_buffers
+from navhrl.modules.sfa import _as_tensor, as_features, check_finite, load_resizable_buffers
 
 __all__ = ["ICA", "amari_index"]
 
@@ -188,13 +188,7 @@ class ICA(nn.Module):
         if not self.is_trained:
             raise RuntimeError("ICA is not trained: call fit() first")
         dim = self.unmixing.shape[0]
-        if x.ndim == 0 or x.shape[-1] != dim:
-            raise ValueError(
-                f"ICA: expected input of shape [..., {dim}] (the dimension it was fitted on), "
-                f"got {tuple(x.shape)}"
-            )
-        if not x.is_floating_point():
-            x = x.to(torch.get_default_dtype())
+        x = as_features(x, dim, "ICA")
         w = self.unmixing.to(x.dtype)
         bias = -(self.mean.to(x.dtype) @ w)
         y = torch.addmm(bias, x.reshape(-1, dim), w)

@@ -30,6 +30,17 @@ def check_finite(x: Tensor, name: str) -> None:
         raise ValueError(f"{name}: input contains {n_bad} NaN/inf values (shape {tuple(x.shape)})")
 
 
+def as_features(x: Tensor, dim: int, name: str) -> Tensor:
+    """Check that ``x`` is ``[..., dim]`` (the dimension a module was fitted on) and make it
+    floating point; raise a ValueError naming the shape otherwise."""
+    if x.ndim == 0 or x.shape[-1] != dim:
+        raise ValueError(
+            f"{name}: expected input of shape [..., {dim}] (the dimension it was fitted on), "
+            f"got {tuple(x.shape)}"
+        )
+    return x if x.is_floating_point() else x.to(torch.get_default_dtype())
+
+
 def load_resizable_buffers(
     module: nn.Module, state_dict: dict[str, Tensor], prefix: str, names: Sequence[str]
 ) -> None:
@@ -314,13 +325,7 @@ class SFA(nn.Module):
         if not self.is_trained:
             raise RuntimeError("SFA is not trained: call fit() or partial_fit() + finalize() first")
         dim = self.weight.shape[0]
-        if x.ndim == 0 or x.shape[-1] != dim:
-            raise ValueError(
-                f"SFA: expected input of shape [..., {dim}] (the dimension it was fitted on), "
-                f"got {tuple(x.shape)}"
-            )
-        if not x.is_floating_point():
-            x = x.to(torch.get_default_dtype())
+        x = as_features(x, dim, "SFA")
         weight, bias = self._affine(x.dtype)
         y = torch.addmm(bias, x.reshape(-1, dim), weight)
         return y.reshape(*x.shape[:-1], self.output_dim)
