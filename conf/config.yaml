@@ -7,13 +7,19 @@ defaults:
   - encoder: ratlab        # place/HD-cell networks: hierarchical SFA + ICA (Section 4.1)
   - map: paper             # PC-GWR (14 nodes) and HD-GWR (36 nodes) topological maps (Section 4.2)
   - agent: hrl             # navigation agent: hrl (hierarchical D-DQN) or ddqn (flat baseline)
+  - tracking: offline      # wandb offline + CSV (conf/tracking/*.yaml: offline, online, disabled)
   - _self_
+  - experiment: laptop     # scale: laptop (<= 20 min on 2 cores) or paper (the paper's sizes)
+  - paradigm: null         # a sweep's agent + map size: hrl6, hrl14, hrl30, ddqn (conf/paradigm/)
   - optional debug: null   # `debug=smoke` shrinks every stage for a quick end-to-end run
 
-# which pipeline stage to run; later stages (cells, maps, navigation, report) build on this one
-stage: explore
+# which pipeline stage to run: all (explore -> cells -> maps -> navigate -> report), or one of
+# explore, cells, maps, navigate, report; each loads what the earlier ones cached
+stage: all
 # torch device for rendering and learning: cpu, cuda, cuda:1, ...
 device: cpu
+# torch CPU threads per job (null: torch's default); in a local parallel sweep, cores / jobs
+threads: null
 # global seed (stages derive their own seeds from it where they have none)
 seed: 0
 # show progress bars
@@ -42,7 +48,12 @@ env:
   collision_reward: -1.0    # extrinsic reward on collision (ends the episode)
 
 paths:
-  cache_dir: outputs/cache  # datasets and trained encoders shared between runs
+  cache_dir: outputs/cache  # datasets, encoders, maps and agents shared between runs
+
+# stage=all: what it trains and reports
+pipeline:
+  baseline_agent: ddqn      # conf/agent/<name>.yaml trained next to `agent` for comparison
+                            # (the main agent's values with that file's changes; null: none)
 
 hydra:
   run:

@@ -1,13 +1,16 @@
 """The ``navhrl`` command: a Hydra app whose ``stage`` picks the pipeline step to run.
 
-navhrl                                  # explore the default world (stage=explore)
-navhrl world=l_room explore.seed=3      # another layout, another exploration
-navhrl debug=smoke                      # everything tiny
-navhrl --multirun explore.seed=0,1,2    # a sweep
+navhrl                                        # the whole pipeline at laptop scale (stage=all)
+navhrl experiment=paper                       # ... at the paper's sizes
+navhrl stage=cells                            # one stage (explore, cells, maps, navigate)
+navhrl -m paradigm=hrl6,hrl14 seed=0,1        # a sweep (hydra/launcher=joblib: in parallel)
+navhrl report outputs/multirun/<date>/<time>  # aggregate runs into one results page
+navhrl debug=smoke                            # everything tiny
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import hydra
@@ -15,7 +18,7 @@ from omegaconf import DictConfig
 
 from navhrl.config import register_configs
 
-__all__ = ["main", "CONFIG_DIR"]
+__all__ = ["entry", "main", "CONFIG_DIR"]
 
 
 def _config_dir() -> str:
@@ -39,5 +42,15 @@ def main(cfg: DictConfig) -> dict:
     return run_stage(cfg)
 
 
-if __name__ == "__main__":
+def entry() -> None:
+    """The console script: ``navhrl report ...`` aggregates runs, anything else is the app."""
+    if len(sys.argv) > 1 and sys.argv[1] == "report":
+        from navhrl.report import report_main
+
+        report_main(sys.argv[2:])
+        return
     main()
+
+
+if __name__ == "__main__":
+    entry()

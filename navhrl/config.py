@@ -180,9 +180,24 @@ class PathsConfig:
 
 
 @dataclass
+class TrackingConfig:
+    mode: str = "offline"
+    project: str = "navhrl"
+    entity: Any = None
+    group: Any = None
+    tags: list = field(default_factory=list)
+
+
+@dataclass
+class PipelineConfig:
+    baseline_agent: Any = "ddqn"
+
+
+@dataclass
 class NavhrlConfig:
-    stage: str = "explore"
+    stage: str = "all"
     device: str = "cpu"
+    threads: Any = None
     seed: int = 0
     progress: bool = True
     world: WorldConfig = MISSING
@@ -193,6 +208,8 @@ class NavhrlConfig:
     map: MapConfig = MISSING
     agent: AgentConfig = MISSING
     paths: PathsConfig = field(default_factory=PathsConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
 
 def layout_from_config(cfg: Any) -> Layout:

@@ -1,37 +1,142 @@
-"""Pipeline stages run by the ``navhrl`` app; each takes the composed config and a run folder."""
+"""Pipeline stages run by the ``navhrl`` app; each takes the composed config and a run folder.
+
+``stage=all`` (the default) runs explore -> cells -> maps -> navigate (``agent``, then the
+``pipeline.baseline_agent`` for comparison) -> report, each stage in its own sub-folder of the
+run folder; every stage loads what the earlier ones cached under ``paths.cache_dir``.
+"""
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
+from navhrl.io import write_json
 from navhrl.stages.cells import cells_stage
 from navhrl.stages.explore import explore_stage
 from navhrl.stages.maps import maps_stage
 from navhrl.stages.navigate import navigate_stage
+from navhrl.tracking import Tracker, log_metrics, log_summary, sweep_group, tracking
 
-__all__ = ["STAGES", "run_stage"]
+__all__ = ["STAGES", "run_stage", "run_pipeline", "baseline_config"]
+
+log = logging.getLogger(__name__)
+
+
+def report_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """Stage ``report``: the results page of every run under the run folder."""
+    from navhrl.report import build_report
+
+    return build_report([run_dir], run_dir / "report")
+
+
+def run_pipeline(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """Stage ``all``: every stage in order, in sub-folders of ``run_dir``, then the report."""
+    summaries: dict[str, Any] = {}
+    for name in ("explore", "cells", "maps"):
+        summaries[name] = _timed(name, STAGES[name], cfg, run_dir / name)
+    agents = [cfg]
+    baseline = baseline_config(cfg)
+    if baseline is not None:
+        agents.append(baseline)
+    for agent_cfg in agents:
+        name = f"navigate-{agent_cfg.agent.kind}"
+        summaries[name] = _timed(name, navigate_stage, agent_cfg, run_dir / name)
+    summaries["report"] = _timed("report", report_stage, cfg, run_dir)
+    page = summaries["report"]["html"]
+    log.info("report: %s", page)
+    print(f"navhrl: report written to {page}")
+    return summaries
+
+
+def _timed(
+    name: str, fn: Callable[[DictConfig, Path], dict[str, Any]], cfg: DictConfig, run_dir: Path
+) -> dict[str, Any]:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    out = fn(cfg, run_dir)
+    log_metrics("timing", {f"{name}_seconds": time.perf_counter() - start})
+    return out
+
+
+def baseline_config(cfg: DictConfig) -> DictConfig | None:
+    """The job's config with ``agent=<pipeline.baseline_agent>``, composed by Hydra with the
+    job's other overrides (so ``agent.episodes=...`` and the experiment apply to both agents);
+    None when there is no baseline or the main agent is already of that kind."""
+    name = cfg.pipeline.baseline_agent
+    if name is None:
+        return None
+    if not HydraConfig.initialized():
+        raise RuntimeError(
+            "pipeline.baseline_agent needs the Hydra app (run `navhrl`), or set it to null and "
+            "run the baseline as its own job"
+        )
+    from hydra import compose
+
+    def keep(override: str) -> bool:
+        key = override.lstrip("+~").split("=", 1)[0]
+        return key not in ("agent", "paradigm", "stage", "pipeline.baseline_agent")
+
+    overrides = [o for o in HydraConfig.get().overrides.task if keep(o)]
+    composed = compose(config_name="config", overrides=[*overrides, f"agent={name}"])
+    if composed.agent.kind == cfg.agent.kind:
+        return None
+    return composed
+
 
 STAGES: dict[str, Callable[[DictConfig, Path], dict[str, Any]]] = {
+    "all": run_pipeline,
     "explore": explore_stage,
     "cells": cells_stage,
     "maps": maps_stage,
     "navigate": navigate_stage,
+    "report": report_stage,
 }
 
 
 def run_stage(cfg: DictConfig, run_dir: str | Path | None = None) -> dict[str, Any]:
-    """Run ``cfg.stage`` in ``run_dir`` (default: Hydra's output folder)."""
+    """Run ``cfg.stage`` in ``run_dir`` (default: Hydra's output folder), tracked by
+    ``cfg.tracking`` (CSV log always, wandb unless disabled)."""
     if cfg.stage not in STAGES:
         raise ValueError(f"unknown stage {cfg.stage!r}; known stages: {sorted(STAGES)}")
     if run_dir is None:
         run_dir = HydraConfig.get().runtime.output_dir
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.threads is not None:
+        torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(cfg.seed)
-    return STAGES[cfg.stage](cfg, run_dir)
+    t = cfg.tracking
+    tracker = Tracker(
+        run_dir,
+        OmegaConf.to_container(cfg, resolve=True),
+        mode=t.mode,
+        project=t.project,
+        entity=t.entity,
+        group=t.group if t.group is not None else sweep_group(),
+        tags=[cfg.stage, *t.tags],
+        name=f"{cfg.stage}-{run_dir.name}",
+    )
+    start = time.perf_counter()
+    with tracking(tracker):
+        summary = STAGES[cfg.stage](cfg, run_dir)
+        log_summary("timing", {"total_seconds": time.perf_counter() - start})
+    if cfg.stage == "all":
+        write_json(run_dir / "pipeline.json", _index(summary))
+    return summary
+
+
+def _index(summaries: dict[str, Any]) -> dict[str, Any]:
+    """What ``stage=all`` produced: each stage's folder and headline numbers."""
+    return {
+        "stage": "all",
+        "stages": list(summaries),
+        "report": summaries["report"]["html"],
+        "table2": {k: v["table2"] for k, v in summaries.items() if k.startswith("navigate")},
+    }

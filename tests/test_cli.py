@@ -42,8 +42,8 @@ def test_world_yaml_matches_the_registered_layout() -> None:
     assert tuple(map(float, values["target"])) == layout.target
 
 
-def test_paper_numbers_are_the_defaults() -> None:
-    cfg = _compose()
+def test_paper_numbers_are_the_paper_experiment() -> None:
+    cfg = _compose("experiment=paper")
     assert cfg.explore.turning_frames == 8000 and cfg.explore.forward_frames == 10000
     assert cfg.camera.width == 320 and cfg.camera.height == 40 and cfg.camera.fov_h == 320
     assert cfg.env.step_size == 0.2 and cfg.env.max_steps == 1000
@@ -67,10 +67,12 @@ def test_custom_layout_from_overrides() -> None:
         layout_from_config(cfg.world)
 
 
-def test_main_job_smoke_run(tmp_path) -> None:
-    """`navhrl debug=smoke` writes Figure 4, the panorama and the dataset; a rerun reuses it."""
+def test_explore_stage_smoke_run(tmp_path) -> None:
+    """`navhrl stage=explore debug=smoke` writes Figure 4, the panorama and the dataset; a rerun
+    reuses it."""
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    args = [sys.executable, "-m", "navhrl.cli", "debug=smoke", f"paths.cache_dir={tmp_path}/cache"]
+    args = [sys.executable, "-m", "navhrl.cli", "stage=explore", "debug=smoke",
+            "tracking=disabled", f"paths.cache_dir={tmp_path}/cache"]  # fmt: skip
     for run in ("first", "second"):
         out = tmp_path / run
         subprocess.run([*args, f"hydra.run.dir={out}"], check=True, env=env, capture_output=True)
@@ -87,7 +89,8 @@ def test_cells_and_maps_stages_smoke_run(tmp_path) -> None:
     """`navhrl stage=maps debug=smoke` trains the cell networks once, fits both maps, and writes
     Figures 5-7 with their metrics; the cells stage afterwards reuses the cached networks."""
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    base = [sys.executable, "-m", "navhrl.cli", "debug=smoke", f"paths.cache_dir={tmp_path}/cache"]
+    base = [sys.executable, "-m", "navhrl.cli", "debug=smoke", "tracking=disabled",
+            f"paths.cache_dir={tmp_path}/cache"]  # fmt: skip
     maps_dir, cells_dir = tmp_path / "maps", tmp_path / "cells"
     subprocess.run([*base, "stage=maps", f"hydra.run.dir={maps_dir}"], check=True, env=env,
                    capture_output=True)  # fmt: skip

@@ -26,7 +26,7 @@ def _compose(*overrides: str):
 
 
 def test_agent_config_holds_the_paper_numbers() -> None:
-    cfg = _compose("stage=navigate")
+    cfg = _compose("stage=navigate", "experiment=paper")
     agent = agent_config(cfg)
     assert isinstance(agent, AgentConfig) and agent.kind == "hrl" and "navigate" in STAGES
     assert agent.episodes == 44000 and agent.gamma == 0.99 and agent.option_steps == 100
@@ -38,7 +38,7 @@ def test_agent_config_holds_the_paper_numbers() -> None:
     assert (r.node_change, r.subgoal, r.collision, r.step) == (-0.05, 0.2, -1.0, -0.01)
     assert cfg.env.goal_reward == 2.0 and cfg.env.collision_reward == -1.0
     assert cfg.env.max_steps == 1000 and cfg.map.nodes == 14
-    flat = agent_config(_compose("agent=ddqn"))
+    flat = agent_config(_compose("agent=ddqn", "experiment=paper"))
     assert flat.kind == "ddqn" and flat.rewards.node_change == 0.0 and flat.low.lr == 1e-4
     assert flat.phase1_episodes == 0 and flat.episodes == 44000
 

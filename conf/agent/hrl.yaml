@@ -53,4 +53,4 @@ convergence_tol: 0.1         # converged: reward stays within 10% of its final p
 convergence_window: 5        # ... the mean of the last 5 evaluations ...
 success_threshold: 0.9       # ... whose success rate is at least 90% (else: not converged)
 table1_columns: 6            # training points shown in Table 1 (paper: 0.2K ... 40K)
-seed: 0                      # network initialisation, exploration, replay sampling, start poses
+seed: ${seed}                # the global seed: network init, exploration, replay, start poses

@@ -15,7 +15,7 @@ from tensordict import TensorDict
 
 from navhrl.cell_analysis import entropies, knn_decoding_error, pose_grid, probe, separation
 from navhrl.checkpoints import load_module, save_module
-from navhrl.io import write_json
+from navhrl.io import cache_lock, write_json
 from navhrl.modules import HierarchicalSFA
 from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
 from navhrl.viz import save_figure
@@ -62,6 +62,14 @@ def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[
     splits, _, _ = exploration_dataset(cfg)
     key = cache_key(cfg, "world", "camera", "explore", "encoder")
     folder = Path(cfg.paths.cache_dir) / "encoders" / f"{cfg.world.layout}-{key}"
+    with cache_lock(folder):
+        nets, timings = _trained_encoders(cfg, splits, folder)
+    return nets, timings, folder
+
+
+def _trained_encoders(
+    cfg: DictConfig, splits: dict, folder: Path
+) -> tuple[dict[str, HierarchicalSFA], dict[str, Any]]:
     c = cfg.camera
     image_shape = (c.height, c.width, 3)
     nets, timings = {}, {}
@@ -103,7 +111,7 @@ def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[
             timings[name]["ms_per_frame"],
             path,
         )
-    return nets, timings, folder
+    return nets, timings
 
 
 def cells_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:

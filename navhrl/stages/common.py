@@ -20,6 +20,7 @@ from navhrl.collectors.exploration import (
 from navhrl.config import layout_from_config
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
+from navhrl.io import cache_lock
 
 __all__ = ["make_renderer", "cache_key", "exploration_dataset"]
 
@@ -32,13 +33,14 @@ def make_renderer(cfg: DictConfig) -> PanoramaRenderer:
     return PanoramaRenderer(world, **OmegaConf.to_container(cfg.camera, resolve=True))
 
 
-#: config entries that never change a cached artefact (how results are analysed, not made)
-ANALYSIS_KEYS = ("analysis",)
+#: config entries that never change a cached artefact (how results are analysed, whether a run
+#: resumes)
+ANALYSIS_KEYS = ("analysis", "resume")
 
 
 def cache_key(cfg: DictConfig, *groups: str) -> str:
     """A short hash of the config groups that determine a cached artefact (their ``analysis``
-    sub-configs left out: changing a plot grid must not retrain a network)."""
+    sub-configs and ``resume`` flags left out: changing a plot grid must not retrain a network)."""
     payload = {}
     for g in groups:
         values = OmegaConf.to_container(cfg[g], resolve=True)
@@ -53,6 +55,11 @@ def exploration_dataset(cfg: DictConfig) -> tuple[dict, dict, Path]:
     otherwise rendered and cached (``paths.cache_dir/exploration/<layout>-<hash>``)."""
     key = cache_key(cfg, "world", "camera", "explore")
     root = Path(cfg.paths.cache_dir) / "exploration" / f"{cfg.world.layout}-{key}"
+    with cache_lock(root):
+        return _exploration_dataset(cfg, root)
+
+
+def _exploration_dataset(cfg: DictConfig, root: Path) -> tuple[dict, dict, Path]:
     if (root / "dataset.json").is_file():
         splits, info = load_dataset(root)
         log.info("exploration dataset loaded from cache: %s", root)

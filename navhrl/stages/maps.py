@@ -14,7 +14,7 @@ from safetensors.torch import load_file, save_file
 
 from navhrl.cell_analysis import encode_frames, pose_grid, probe
 from navhrl.checkpoints import load_module, save_module
-from navhrl.io import write_json
+from navhrl.io import cache_lock, write_json
 from navhrl.map_analysis import (
     edge_geometry,
     localization_error,
@@ -65,6 +65,14 @@ def trained_maps(
     nets, _, _ = trained_encoders(cfg)
     key = cache_key(cfg, "world", "camera", "explore", "encoder", "map")
     folder = Path(cfg.paths.cache_dir) / "maps" / f"{cfg.world.layout}-{key}"
+    with cache_lock(folder):
+        maps, data = _trained_maps(cfg, nets, folder)
+    return maps, data, folder
+
+
+def _trained_maps(
+    cfg: DictConfig, nets: dict, folder: Path
+) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor]]:
     data = _map_data(cfg, nets, folder)
     gwr_kwargs = {**OmegaConf.to_container(cfg.map.gwr, resolve=True), "seed": int(cfg.map.seed)}
     maps = {}
@@ -83,7 +91,7 @@ def trained_maps(
         )
         save_module(gwr, path, {**meta, "a_T": gwr.config()["a_T"], "search": gwr.search})
         maps[name] = gwr
-    return maps, data, folder
+    return maps, data
 
 
 def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:

@@ -31,17 +31,25 @@ from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
 from navhrl.config import AgentConfig
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
-from navhrl.io import atomic_write_text, write_json
+from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.map_analysis import node_regions
 from navhrl.nav_analysis import table1_columns, table1_markdown, table2_row
 from navhrl.stages.cells import trained_encoders
-from navhrl.stages.common import make_renderer
+from navhrl.stages.common import cache_key, make_renderer
 from navhrl.stages.maps import trained_maps
+from navhrl.tracking import log_figures, log_metrics, log_summary
 from navhrl.transforms import EncoderTransform, MapTransform
 from navhrl.viz import save_figure
 from navhrl.viz_navigation import figure9, figure10
 
-__all__ = ["navigate_stage", "navigation_setup", "agent_config", "PAPER_EPISODES"]
+__all__ = [
+    "navigate_stage",
+    "navigation_setup",
+    "agent_config",
+    "agent_folder",
+    "paradigm_label",
+    "PAPER_EPISODES",
+]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +69,11 @@ def pose_cache(cfg: DictConfig, renderer, encoder, gwr, folder: Path) -> PoseCod
     """The pose-grid cache of this encoder and map, built once and stored next to the map."""
     spacing = float(cfg.agent.cache_spacing)
     path = folder / f"pose_cache-{spacing:g}.safetensors"
+    with cache_lock(path):
+        return _pose_cache(cfg, renderer, encoder, gwr, spacing, path)
+
+
+def _pose_cache(cfg, renderer, encoder, gwr, spacing: float, path: Path) -> PoseCodeCache:
     if path.is_file():
         cache = PoseCodeCache.load(path)
         log.info("pose-grid cache loaded from %s", path)
@@ -72,6 +85,23 @@ def pose_cache(cfg: DictConfig, renderer, encoder, gwr, folder: Path) -> PoseCod
     frames = int(cache.free.sum()) * 8
     log.info("pose-grid cache: %d frames in %.0f s -> %s", frames, seconds, path)
     return cache
+
+
+def agent_folder(cfg: DictConfig) -> Path:
+    """The agent's cache entry, ``paths.cache_dir/agents/<layout>-<kind>-<hash>``: its checkpoints,
+    keyed by everything that shapes the training run (the map only for the hierarchical agent,
+    whose states and subgoals it defines), so a rerun of the same job, in any run folder or
+    sweep, resumes from the last checkpoint instead of starting over."""
+    groups = ["world", "camera", "explore", "encoder", "env", "agent"]
+    if cfg.agent.kind == "hrl":
+        groups.insert(4, "map")
+    key = cache_key(cfg, *groups)
+    return Path(cfg.paths.cache_dir) / "agents" / f"{cfg.world.layout}-{cfg.agent.kind}-{key}"
+
+
+def paradigm_label(kind: str, subgoals: int) -> str:
+    """Table 2's paradigm name of a run: ``HRL-14`` (14 subgoals) or ``D-DQN``."""
+    return f"HRL-{subgoals}" if kind == "hrl" else "D-DQN"
 
 
 def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
@@ -162,6 +192,14 @@ def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """Train (or resume) the agent, evaluate it, write Figures 9-10 and Tables 1-2."""
     agent = agent_config(cfg)
     setup = navigation_setup(cfg)
+    folder = agent_folder(cfg)
+    with cache_lock(folder):
+        return _navigate(cfg, agent, setup, folder, run_dir)
+
+
+def _navigate(
+    cfg: DictConfig, agent: AgentConfig, setup: dict[str, Any], folder: Path, run_dir: Path
+) -> dict[str, Any]:
     trainer = NavigationTrainer(
         agent,
         setup["make_env"],
@@ -172,14 +210,25 @@ def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         cfg.device,
         cfg.progress,
     )
-    ckpt_dir = run_dir / "checkpoints"
+    ckpt_dir = folder / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    link = run_dir / "checkpoints"
+    if not link.exists() and not link.is_symlink():
+        link.symlink_to(ckpt_dir.resolve(), target_is_directory=True)
+    label = paradigm_label(cfg.agent.kind, setup["n_nodes"])
+    tag = f"navigate/{label}"
     resumed_from = latest_checkpoint(ckpt_dir) if agent.resume else None
     if resumed_from is not None:
         trainer.load(resumed_from)
     start_episodes, start_steps = trainer.episodes, trainer.env_steps
+    clock = {"t": time.perf_counter(), "steps": trainer.env_steps}
 
     def on_eval(row: dict[str, Any]) -> None:
         atomic_write_text(run_dir / "learning_curve.csv", _csv(trainer.history))
+        now = time.perf_counter()
+        rate = (trainer.env_steps - clock["steps"]) / max(now - clock["t"], 1e-9)
+        clock.update(t=now, steps=trainer.env_steps)
+        log_metrics(tag, {**row, "env_steps_per_s": rate}, step=int(row["episode"]))
         log.info(
             "eval @%d: reward %.2f success %.2f length %.0f eps %.2f",
             row["episode"],
@@ -193,7 +242,6 @@ def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     history = trainer.train(agent.episodes, ckpt_dir, on_eval)
     wall = time.perf_counter() - start
     atomic_write_text(run_dir / "learning_curve.csv", _csv(history))
-    label = "HRL" if trainer.hierarchical else "D-DQN"
     n_sub = setup["n_nodes"] if trainer.hierarchical else 0
     table2 = table2_row(
         history, n_sub, agent.convergence_tol, agent.convergence_window, agent.success_threshold
@@ -245,7 +293,10 @@ def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         )
     summary = {
         "stage": "navigate",
+        "paradigm": label,
+        "seed": agent.seed,
         "agent": cfg.agent.kind,
+        "checkpoints": str(ckpt_dir),
         "encoding": agent.encoding,
         "resumed_from": None if resumed_from is None else str(resumed_from),
         "subgoals": setup["n_nodes"],
@@ -258,5 +309,7 @@ def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         "files": ["learning_curve.csv", "table1.csv", "trajectory.json", "checkpoints/"],
     }
     write_json(run_dir / "summary.json", summary)
+    log_summary(tag, {"table2": table2, "throughput": throughput})
+    log_figures(tag, run_dir, summary["figures"])
     log.info("navigate: %s", table2)
     return summary

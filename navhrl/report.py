@@ -1,0 +1,451 @@
+"""The results report: every run under one or more folders (a run, a multirun sweep, several)
+aggregated into one static page that opens offline.
+
+* Figure 9: greedy evaluation reward vs training episodes, mean and spread (min-max band,
+  standard deviation as a darker band) over seeds per paradigm, with the success rate;
+* Table 2: convergence episodes, final reward, average trajectory length per paradigm (mean +-
+  std over seeds; markdown and CSV), next to the paper's numbers;
+* Table 1: H_DQN's subgoal per PC-GWR node during training (the first HRL-14 run, else the first
+  HRL run);
+* Figures 4-7 and 10 of the earlier stages (the first run that has them).
+
+``navhrl report <folder> [<folder> ...] [--out <folder>]`` writes ``index.html``, ``report.md``,
+``table2.md``, ``table2.csv``, ``figure9.png`` and copies of the stage figures into ``--out``
+(default ``<first folder>/report``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import html
+import io
+import json
+import math
+import shutil
+import statistics
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from navhrl.io import atomic_write_text
+from navhrl.viz import save_figure
+
+__all__ = ["find_runs", "aggregate", "build_report", "report_main", "PAPER_TABLE2"]
+
+#: Table 2 of the paper: paradigm -> (convergence episodes, reward, avg. trajectory length);
+#: D-DQN is the converged row (75.0k episodes; after 44k: reward -0.1, length 875.3)
+PAPER_TABLE2: dict[str, tuple[float, float, float]] = {
+    "HRL-6": (34_700, 1.85, 450.3),
+    "HRL-14": (27_600, 1.7, 426.7),
+    "HRL-30": (39_200, 1.4, 510.8),
+    "D-DQN": (75_000, 2.0, 370.6),
+}
+
+#: stage figures shown on the page: file -> caption
+STAGE_FIGURES = {
+    "figure4.png": "Figure 4: the arena from above with the exploration path, and a panorama",
+    "figure5.png": "Figure 5: firing maps of place cells and head-direction cells",
+    "figure6.png": "Figure 6: directional vs spatial entropy of the learned cells",
+    "figure7.png": "Figure 7: PC-GWR over the arena and HD-GWR with preferred headings",
+    "figure10.png": "Figure 10: a greedy trajectory over the PC-GWR (start, middle, end)",
+}
+
+
+def _read_curve(path: Path) -> list[dict[str, float]]:
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _paradigm_order(name: str) -> tuple[int, int]:
+    if name.startswith("HRL-"):
+        return 0, int(name.split("-", 1)[1])
+    return 1, 0
+
+
+def find_runs(folders: Sequence[str | Path]) -> dict[str, list[dict[str, Any]]]:
+    """Every stage summary (``summary.json``) under ``folders``: ``{"navigate": [...], "explore":
+    [...], ...}``, each entry the summary plus its ``dir`` (and the learning curve for
+    navigation runs). Report folders are skipped, so reports can be rebuilt in place."""
+    runs: dict[str, list[dict[str, Any]]] = {}
+    seen: set[Path] = set()
+    for folder in folders:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise FileNotFoundError(f"report: {folder} is not a folder")
+        for path in sorted(folder.rglob("summary.json")):
+            if "report" in path.relative_to(folder).parts[:-1] or path.resolve() in seen:
+                continue
+            seen.add(path.resolve())
+            try:
+                summary = json.loads(path.read_text())
+            except json.JSONDecodeError as err:
+                raise ValueError(f"report: {path} is not valid JSON ({err})") from err
+            stage = summary.get("stage")
+            if stage is None:
+                continue
+            entry = {**summary, "dir": path.parent}
+            if stage == "navigate":
+                entry["curve"] = _read_curve(path.parent / "learning_curve.csv")
+            runs.setdefault(stage, []).append(entry)
+    return runs
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    if not values:
+        return math.nan, math.nan
+    return statistics.fmean(values), statistics.pstdev(values) if len(values) > 1 else 0.0
+
+
+def aggregate(nav_runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Table 2 per paradigm: mean and std over seeds of each run's Table 2 columns."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for run in nav_runs:
+        groups.setdefault(run["paradigm"], []).append(run)
+    rows = []
+    for name in sorted(groups, key=_paradigm_order):
+        group = groups[name]
+        t2 = [r["table2"] for r in group]
+        conv = [t["convergence_episode"] for t in t2 if t["convergence_episode"] is not None]
+        paper = PAPER_TABLE2.get(name, (math.nan, math.nan, math.nan))
+        rows.append(
+            {
+                "paradigm": name,
+                "subgoals": t2[0]["subgoals"],
+                "runs": len(group),
+                "seeds": sorted({r.get("seed") for r in group}, key=str),
+                "episodes": min(t["episodes"] for t in t2),
+                "converged_runs": len(conv),
+                "convergence_episodes": _mean_std([float(c) for c in conv]),
+                "final_reward": _mean_std([t["final_reward"] for t in t2]),
+                "avg_trajectory_length": _mean_std([t["avg_trajectory_length"] for t in t2]),
+                "success_rate": _mean_std([t["success_rate"] for t in t2]),
+                "paper_convergence_episodes": paper[0],
+                "paper_reward": paper[1],
+                "paper_avg_trajectory_length": paper[2],
+            }
+        )
+    return rows
+
+
+def _fmt(ms: tuple[float, float], digits: int = 2) -> str:
+    mean, std = ms
+    if not math.isfinite(mean):
+        return "-"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def _k(episodes: float) -> str:
+    return "-" if not math.isfinite(episodes) else f"{episodes / 1000:.1f}k"
+
+
+TABLE2_HEADER = (
+    "Paradigm",
+    "Subgoals",
+    "Runs",
+    "Converged",
+    "Convergence episodes",
+    "Reward",
+    "Avg. trajectory length",
+    "Success",
+    "Episodes",
+    "Paper: convergence / reward / length",
+)
+
+
+def _table2_cells(row: dict[str, Any]) -> list[str]:
+    conv = row["convergence_episodes"]
+    conv_text = "-" if not math.isfinite(conv[0]) else f"{_k(conv[0])} ± {_k(conv[1])}"
+    paper = (
+        f"{_k(row['paper_convergence_episodes'])} / {row['paper_reward']:g} / "
+        f"{row['paper_avg_trajectory_length']:g}"
+        if math.isfinite(row["paper_reward"])
+        else "-"
+    )
+    return [
+        row["paradigm"],
+        str(row["subgoals"]),
+        str(row["runs"]),
+        f"{row['converged_runs']}/{row['runs']}",
+        conv_text,
+        _fmt(row["final_reward"]),
+        _fmt(row["avg_trajectory_length"], 1),
+        _fmt(row["success_rate"]),
+        str(row["episodes"]),
+        paper,
+    ]
+
+
+def table2_markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| " + " | ".join(TABLE2_HEADER) + " |", "|" + "---|" * len(TABLE2_HEADER)]
+    lines += ["| " + " | ".join(_table2_cells(r)) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def table2_csv(rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    fields = [
+        "paradigm",
+        "subgoals",
+        "runs",
+        "converged_runs",
+        "convergence_episodes_mean",
+        "convergence_episodes_std",
+        "final_reward_mean",
+        "final_reward_std",
+        "avg_trajectory_length_mean",
+        "avg_trajectory_length_std",
+        "success_rate_mean",
+        "success_rate_std",
+        "episodes",
+        "paper_convergence_episodes",
+        "paper_reward",
+        "paper_avg_trajectory_length",
+    ]
+    writer = csv.DictWriter(buf, fieldnames=fields)
+    writer.writeheader()
+    for r in rows:
+        out = {k: r[k] for k in fields if k in r}
+        for k in ("convergence_episodes", "final_reward", "avg_trajectory_length", "success_rate"):
+            out[f"{k}_mean"], out[f"{k}_std"] = r[k]
+        writer.writerow(out)
+    return buf.getvalue()
+
+
+def _curves(group: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """Episodes common to all runs of a paradigm and the runs' values there ``[runs, points]``."""
+    common = sorted(set.intersection(*({row["episode"] for row in r["curve"]} for r in group)))
+    values = np.array(
+        [[{row["episode"]: row[key] for row in r["curve"]}[e] for e in common] for r in group]
+    )
+    return np.array(common), values
+
+
+def figure9(nav_runs: list[dict[str, Any]]):
+    """Figure 9: evaluation reward (and success rate) vs episodes, mean over seeds with the
+    min-max range and +-1 std as bands."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for run in nav_runs:
+        if run["curve"]:
+            groups.setdefault(run["paradigm"], []).append(run)
+    for i, name in enumerate(sorted(groups, key=_paradigm_order)):
+        color = f"C{i}"
+        for ax, key in zip(axes, ("reward", "success"), strict=True):
+            episodes, values = _curves(groups[name], key)
+            if len(episodes) == 0:
+                continue
+            mean, std = values.mean(0), values.std(0)
+            label = f"{name} ({len(groups[name])} run{'s' * (len(groups[name]) > 1)})"
+            ax.plot(episodes, mean, color=color, label=label)
+            ax.fill_between(episodes, values.min(0), values.max(0), color=color, alpha=0.12)
+            ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.25)
+    axes[0].set(xlabel="training episodes", ylabel="evaluation reward", title="Figure 9")
+    axes[1].set(xlabel="training episodes", ylabel="success rate (greedy, fixed start)")
+    axes[1].set_ylim(-0.05, 1.05)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _first_with(runs: dict[str, list[dict[str, Any]]], name: str) -> Path | None:
+    for stage_runs in runs.values():
+        for run in stage_runs:
+            if (run["dir"] / name).is_file():
+                return run["dir"] / name
+    return None
+
+
+def _table1_source(nav_runs: list[dict[str, Any]]) -> dict[str, Any] | None:
+    hrl = [r for r in nav_runs if r["paradigm"].startswith("HRL")]
+    hrl = [r for r in hrl if (r["dir"] / "table1.md").is_file()]
+    preferred = [r for r in hrl if r["paradigm"] == "HRL-14"]
+    return (preferred or hrl or [None])[0]
+
+
+def _stage_metrics(runs: dict[str, list[dict[str, Any]]]) -> list[tuple[str, str]]:
+    """Headline numbers of the earlier stages (the first run of each)."""
+    out = []
+    if runs.get("cells"):
+        m = runs["cells"][0]["metrics"]
+        for name in ("place_cells", "hd_cells"):
+            if name in m:
+                out.append(
+                    (
+                        name,
+                        f"k-NN position error {m[name]['position_error_knn']:.2f}, heading error "
+                        f"{m[name]['heading_error_deg_knn']:.1f} deg, median H_dir "
+                        f"{m[name]['H_dir_median']:.2f} / H_pos {m[name]['H_pos_median']:.2f}",
+                    )
+                )
+    if runs.get("maps"):
+        m = runs["maps"][0]["metrics"]
+        pc, hd = m["pc_gwr"], m["hd_gwr"]
+        out.append(
+            (
+                "PC-GWR",
+                f"{pc['nodes']} nodes, localization error median "
+                f"{pc['localization_error_median']:.1f} (chance {pc['chance_error_median']:.1f})",
+            )
+        )
+        out.append(
+            (
+                "HD-GWR",
+                f"{hd['nodes']} nodes, orientation error median "
+                f"{hd['orientation_error_deg_median']:.1f} deg",
+            )
+        )
+    return out
+
+
+def _html_table(header: Sequence[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows
+    )
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _markdown_table_to_rows(text: str) -> tuple[list[str], list[list[str]]]:
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip().startswith("|")]
+    cells = [[c.strip() for c in ln.strip("|").split("|")] for ln in lines]
+    body = [c for c in cells[1:] if not all(set(x) <= set("-: ") for x in c)]
+    return cells[0], body
+
+
+CSS = """
+body { font-family: sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+th, td { border: 1px solid #bbb; padding: 4px 8px; text-align: right; }
+th { background: #eee; } td:first-child, th:first-child { text-align: left; }
+figure { margin: 1.5em 0; } img { max-width: 100%; border: 1px solid #ddd; }
+figcaption { color: #444; font-size: 0.9em; }
+"""
+
+
+def _markdown_page(nav, rows, files, table1, t1, metrics, sources) -> str:
+    md = ["# navhrl results", ""]
+    md += [f"Runs aggregated: {len(nav)} navigation runs from {len(sources)} stage folders.", ""]
+    if rows:
+        md += ["## Table 2", "", table2_markdown(rows), ""]
+    if "figure9.png" in files:
+        md += ["## Figure 9", "", "![Figure 9](figure9.png)", ""]
+    if table1:
+        md += [f"## Table 1 ({t1['paradigm']}, seed {t1.get('seed')})", "", table1, ""]
+    if metrics:
+        md += ["## Cells and maps", ""] + [f"- **{k}**: {v}" for k, v in metrics] + [""]
+    for name, caption in files.items():
+        if name != "figure9.png":
+            md += [f"### {caption}", "", f"![{caption}]({name})", ""]
+
+    return "\n".join(md)
+
+
+def _html_page(nav, rows, files, table1, t1, metrics, sources) -> str:
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        "<title>navhrl results</title><link rel='icon' href='data:,'>",
+        f"<style>{CSS}</style></head><body>",
+        "<h1>navhrl results</h1>",
+        f"<p>{len(nav)} navigation runs aggregated from {len(sources)} stage folders.</p>",
+    ]
+    if rows:
+        parts += [
+            "<h2>Table 2</h2>",
+            _html_table(TABLE2_HEADER, [_table2_cells(r) for r in rows]),
+            "<p>Mean ± std over runs. Converged: runs whose evaluation reward settled within "
+            "10% of its final plateau with a success rate of at least 90%.</p>",
+        ]
+    if table1:
+        header, body = _markdown_table_to_rows(table1)
+        parts += [
+            f"<h2>Table 1 ({html.escape(t1['paradigm'])}, seed {t1.get('seed')})</h2>",
+            _html_table(header, body),
+        ]
+    if metrics:
+        parts.append("<h2>Cells and maps</h2><ul>")
+        parts += [f"<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>" for k, v in metrics]
+        parts.append("</ul>")
+    for name, caption in files.items():
+        parts.append(
+            f"<figure><img src='{name}' alt='{html.escape(caption)}'>"
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+        )
+    parts.append("<h2>Sources</h2><ul>")
+    parts += [f"<li><code>{html.escape(s)}</code></li>" for s in sources]
+    parts.append("</ul></body></html>")
+    return "\n".join(parts)
+
+
+def build_report(folders: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
+    """Aggregate every run under ``folders`` into ``out/index.html`` (+ ``report.md``, tables,
+    figures). Raises if there is nothing to report."""
+    out = Path(out)
+    runs = find_runs(folders)
+    nav = [r for r in runs.get("navigate", []) if "paradigm" in r and "table2" in r]
+    if not runs:
+        raise ValueError(
+            f"report: no run summaries (summary.json) under {[str(f) for f in folders]}; "
+            "give the folder of a navhrl run or sweep: `navhrl report <folder>`"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    rows = aggregate(nav)
+    files: dict[str, str] = {}
+    if nav:
+        save_figure(figure9(nav), out / "figure9.png")
+        files["figure9.png"] = "Figure 9: evaluation reward and success vs training episodes"
+        atomic_write_text(out / "table2.md", table2_markdown(rows))
+        atomic_write_text(out / "table2.csv", table2_csv(rows))
+    for name, caption in STAGE_FIGURES.items():
+        src = _first_with(runs, name)
+        if src is not None:
+            shutil.copyfile(src, out / name)
+            files[name] = caption
+    t1 = _table1_source(nav)
+    table1 = (t1["dir"] / "table1.md").read_text() if t1 is not None else None
+    metrics = _stage_metrics(runs)
+    sources = sorted({str(r["dir"]) for stage in runs.values() for r in stage})
+
+    page = {
+        "nav": nav,
+        "rows": rows,
+        "files": files,
+        "table1": table1,
+        "t1": t1,
+        "metrics": metrics,
+        "sources": sources,
+    }
+    atomic_write_text(out / "report.md", _markdown_page(**page))
+    atomic_write_text(out / "index.html", _html_page(**page))
+    return {
+        "stage": "report",
+        "html": str(out / "index.html"),
+        "markdown": str(out / "report.md"),
+        "navigation_runs": len(nav),
+        "table2": rows,
+        "figures": list(files),
+    }
+
+
+def report_main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """``navhrl report <folder> [<folder> ...] [--out <folder>]``."""
+    parser = argparse.ArgumentParser(
+        prog="navhrl report",
+        description="Aggregate navhrl runs (a run folder, a multirun sweep, ...) into one page.",
+    )
+    parser.add_argument("folders", nargs="+", type=Path, help="run or multirun folders")
+    parser.add_argument("--out", type=Path, default=None, help="default: <first folder>/report")
+    args = parser.parse_args(argv)
+    out = args.out if args.out is not None else args.folders[0] / "report"
+    result = build_report(args.folders, out)
+    print(f"navhrl: report of {result['navigation_runs']} navigation runs: {result['html']}")
+    return result

@@ -1,0 +1,96 @@
+"""The report's aggregation (known answers on hand-written run summaries) and the CSV tracker."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from navhrl.report import aggregate, build_report, find_runs
+from navhrl.tracking import Tracker
+
+
+def _nav_run(folder: Path, paradigm: str, seed: int, conv, reward: float, length: float) -> None:
+    folder.mkdir(parents=True)
+    subgoals = int(paradigm.split("-")[1]) if paradigm.startswith("HRL") else 0
+    summary = {
+        "stage": "navigate",
+        "paradigm": paradigm,
+        "seed": seed,
+        "table2": {
+            "subgoals": subgoals,
+            "episodes": 1000,
+            "convergence_episode": conv,
+            "final_reward": reward,
+            "avg_trajectory_length": length,
+            "success_rate": 1.0 if conv is not None else 0.0,
+        },
+    }
+    (folder / "summary.json").write_text(json.dumps(summary))
+    with (folder / "learning_curve.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["episode", "reward", "success"])
+        for episode in (0, 500, 1000):
+            writer.writerow([episode, reward * episode / 1000, float(episode == 1000)])
+
+
+@pytest.fixture()
+def sweep(tmp_path) -> Path:
+    _nav_run(tmp_path / "0" / "navigate-hrl", "HRL-14", 0, 400, 1.6, 420.0)
+    _nav_run(tmp_path / "1" / "navigate-hrl", "HRL-14", 1, 600, 1.8, 380.0)
+    _nav_run(tmp_path / "2" / "navigate-hrl", "HRL-6", 0, None, -0.2, 900.0)
+    _nav_run(tmp_path / "3" / "navigate-ddqn", "D-DQN", 0, None, 0.0, 1000.0)
+    return tmp_path
+
+
+def test_table2_means_and_spreads_over_seeds(sweep) -> None:
+    rows = {r["paradigm"]: r for r in aggregate(find_runs([sweep])["navigate"])}
+    assert list(rows) == ["HRL-6", "HRL-14", "D-DQN"]  # by subgoals, the baseline last
+    hrl = rows["HRL-14"]
+    assert hrl["runs"] == 2 and hrl["converged_runs"] == 2 and hrl["seeds"] == [0, 1]
+    assert hrl["convergence_episodes"] == pytest.approx((500.0, 100.0))
+    assert hrl["final_reward"] == pytest.approx((1.7, 0.1))
+    assert hrl["avg_trajectory_length"] == pytest.approx((400.0, 20.0))
+    assert hrl["paper_convergence_episodes"] == 27_600
+    assert rows["HRL-6"]["converged_runs"] == 0
+    assert math.isnan(rows["HRL-6"]["convergence_episodes"][0])
+
+
+def test_report_writes_the_page_and_skips_its_own_folder(sweep) -> None:
+    result = build_report([sweep], sweep / "report")
+    assert result["navigation_runs"] == 4
+    table = (sweep / "report" / "table2.md").read_text()
+    assert "| HRL-14 | 14 | 2 | 2/2 | 0.5k ± 0.1k | 1.70 ± 0.10 | 400.0 ± 20.0 |" in table
+    page = (sweep / "report" / "index.html").read_text()
+    assert "src='figure9.png'" in page and (sweep / "report" / "figure9.png").stat().st_size > 0
+    (sweep / "report" / "summary.json").write_text(json.dumps({"stage": "navigate"}))
+    assert build_report([sweep], sweep / "report")["navigation_runs"] == 4  # rebuilt in place
+
+
+def test_report_of_an_empty_folder_is_a_clear_error(tmp_path) -> None:
+    with pytest.raises(ValueError, match="no run summaries"):
+        build_report([tmp_path], tmp_path / "report")
+    with pytest.raises(FileNotFoundError, match="not a folder"):
+        find_runs([tmp_path / "missing"])
+
+
+def test_tracker_writes_every_numeric_metric_to_csv(tmp_path) -> None:
+    tracker = Tracker(tmp_path, {"seed": 0}, mode="disabled")
+    tracker.log("navigate/HRL-14", {"reward": 1.5, "nested": {"loss": 0.25}, "name": "x"}, step=7)
+    tracker.log_summary("timing", {"total_seconds": 3, "ok": True})
+    with (tmp_path / "metrics.csv").open() as f:
+        rows = [(r["stage"], r["step"], r["key"], float(r["value"])) for r in csv.DictReader(f)]
+    assert rows == [
+        ("navigate/HRL-14", "7", "reward", 1.5),
+        ("navigate/HRL-14", "7", "nested/loss", 0.25),
+        ("timing", "", "total_seconds", 3.0),
+        ("timing", "", "ok", 1.0),
+    ]
+
+
+def test_tracker_mode_typo_is_an_error(tmp_path) -> None:
+    with pytest.raises(ValueError, match="'ofline'"):
+        Tracker(tmp_path, {}, mode="ofline")
