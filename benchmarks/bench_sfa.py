@@ -16,7 +16,8 @@ Measures on this machine:
    runs also the marginal ms/frame and the implied fixed cost per fit (the eigh solves);
 4. inference: ms/frame at a batch of 256, and ms for a single image;
 5. peak RSS of training in a subprocess (``ru_maxrss`` of the child, via ``os.wait4``) for N
-   and 2N frames; the peak at 18,000 frames is extrapolated linearly from the two.
+   and 2N frames; the peak at 18,000 frames is extrapolated linearly from the two (growing at
+   least by the frames' own size, which this script holds in memory).
 
 Goals (this 2-core machine): training within 1.5x of the floor, inference <= 0.5 ms/frame
 batched and <= 2 ms single, peak <= 4 GiB when training on 18,000 frames. MDP's figures for the
@@ -46,6 +47,7 @@ from navhrl.modules.quadratic import QuadraticExpansion
 
 OUTPUT_DIM = 30
 TARGET_FRAMES = 18_000
+FRAME_MIB = 40 * 320 * 3 / 2**20  # one uint8 panorama
 INFER_BATCH = 256
 MDP = {  # MDP on this machine type (quoted by the issue)
     "train_ms_per_frame": 60.0,
@@ -299,10 +301,16 @@ def main() -> None:  # noqa: C901 - one linear report
     goal_mem = f"<= {GOALS['peak_mib_at_18000']:.0f}"
     if len(runs) == 2:
         (a, b) = runs
-        slope = (b["peak_mib"] - a["peak_mib"]) / (b["frames"] - a["frames"])
+        measured = (b["peak_mib"] - a["peak_mib"]) / (b["frames"] - a["frames"])
+        # the frames themselves are held in memory by this script: the peak grows at least by
+        # their size (a flat or falling measured peak is allocator noise around a fixed cost)
+        slope = max(measured, FRAME_MIB)
         peak_target = a["peak_mib"] + slope * (TARGET_FRAMES - a["frames"])
-        rows.append(row("peak growth per 1000 frames", slope * 1000, "MiB"))
-        how = f"extrapolated linearly from {a['frames']} and {b['frames']} frames"
+        rows.append(row("peak growth per 1000 frames (measured)", measured * 1000, "MiB"))
+        how = (
+            f"extrapolated linearly from {a['frames']} and {b['frames']} frames, growth at "
+            f"least the frames' own {FRAME_MIB * 1000:.1f} MiB per 1000"
+        )
         rows.append(
             row(
                 f"peak at {TARGET_FRAMES} frames ({how})",
