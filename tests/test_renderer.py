@@ -150,3 +150,15 @@ def test_pose_outside_the_arena_is_rejected(flat_boxes) -> None:
         ValueError, match=r"outside the arena or inside an obstacle: \[\[22.0, 20.0\]\]"
     ):
         flat_boxes.render(torch.tensor([[30.0, 5.0], [22.0, 20.0]]), torch.zeros(2))
+
+
+def test_packed_cpu_gather_equals_the_plain_texel_gather() -> None:
+    """The CPU fast path (int32-packed atlas + OpenCV unpacking) gives exactly the texels of the
+    plain per-pixel gather, for a batch spanning several chunks."""
+    renderer = PanoramaRenderer(World(), chunk=3)
+    gen = torch.Generator().manual_seed(1)
+    pos = renderer.world.sample_free(7, 1.0, gen)
+    heading = torch.rand(7, generator=gen) * 2 * math.pi
+    idx = renderer.texel_index(pos, heading).reshape(-1).to(torch.int32)
+    expected = torch.index_select(renderer.atlas.table, 0, idx).reshape(7, H, W, 3)
+    assert torch.equal(renderer.render(pos, heading), expected)

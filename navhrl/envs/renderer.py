@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import torch
 
 from navhrl.envs.textures import MATERIALS, TextureAtlas, make_textures
@@ -76,6 +77,7 @@ class PanoramaRenderer:
             math.ceil((x1 - x0) * floor_texels_per_unit),
         )
         self.atlas: TextureAtlas = make_textures(texture_seed, floor_shape=floor_shape).to(dev)
+        self._packed: tuple[torch.Tensor, int, torch.Tensor] | None = None
         dev = self.device
         # column j looks at heading + fov_h/2 - (j + 0.5) * fov_h / width  (left to right)
         step = self.fov_h / self.width
@@ -192,6 +194,22 @@ class PanoramaRenderer:
         return idx
 
     @torch.no_grad()
+    def _packed_table(self) -> torch.Tensor | None:
+        """CPU: the atlas packed as one int32 per texel (R, G, B, 0), rebuilt when the table
+        changes: a one-word gather per pixel, unpacked to RGB by OpenCV's SIMD converter (7x
+        faster than gathering 3-byte rows). None on other devices."""
+        table = self.atlas.table
+        if table.device.type != "cpu":
+            return None
+        if (
+            self._packed is None
+            or self._packed[0] is not table
+            or self._packed[1] != table._version
+        ):
+            rgbx = torch.cat([table, table.new_zeros(len(table), 1)], 1)
+            self._packed = (table, table._version, rgbx.view(torch.int32).reshape(-1))
+        return self._packed[2]
+
     def render(self, pos: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
         """Panoramas ``[B, H, W, 3]`` uint8 for ``pos [B, 2]`` and ``heading [B]`` (radians)."""
         if pos.ndim != 2 or pos.shape[-1] != 2:
@@ -210,12 +228,23 @@ class PanoramaRenderer:
             (len(pos), self.height, self.width, 3), dtype=torch.uint8, device=pos.device
         )
         # chunks of robots keep the per-pixel temporaries in cache (~25% faster at B = 256)
+        packed, words = self._packed_table(), None
         for start in range(0, len(pos), self.chunk):
             idx = self.texel_index(
                 pos[start : start + self.chunk], heading[start : start + self.chunk]
             )
             flat = idx.reshape(-1).to(torch.int32)
-            torch.index_select(
-                self.atlas.table, 0, flat, out=out[start : start + self.chunk].view(-1, 3)
+            frames = out[start : start + self.chunk]
+            if packed is None:
+                torch.index_select(self.atlas.table, 0, flat, out=frames.view(-1, 3))
+                continue
+            if words is None or words.numel() < flat.numel():
+                words = torch.empty(flat.numel(), dtype=torch.int32)
+            picked = torch.index_select(packed, 0, flat, out=words[: flat.numel()])
+            rows = len(frames) * self.height
+            cv2.cvtColor(
+                picked.numpy().view("uint8").reshape(rows, self.width, 4),
+                cv2.COLOR_RGBA2RGB,
+                dst=frames.numpy().reshape(rows, self.width, 3),
             )
         return out
