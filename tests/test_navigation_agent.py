@@ -1,5 +1,6 @@
-"""The navigation agent's parts against hand computations: Double-DQN targets, the gamma^M option
-discount, the rewards and termination rules of Section 5.4.1, the option transitions."""
+"""The navigation agent's parts against hand computations: Double-DQN targets, the option
+discount (the paper's gamma per option, or gamma^M), the current-node mask, the rewards and
+termination rules of Section 5.4.1 (time-outs as failures), the option transitions."""
 
 from __future__ import annotations
 
@@ -150,8 +151,9 @@ def test_reward_functions() -> None:
     )
 
 
-def test_option_tracker_keeps_s0_and_discounts_the_return() -> None:
-    tracker = OptionTracker(2, 3, gamma=GAMMA)
+@pytest.mark.parametrize("smdp", [False, True])
+def test_option_tracker_keeps_s0_and_discounts_the_return(smdp) -> None:
+    tracker = OptionTracker(2, 3, gamma=GAMMA, smdp=smdp)
     s0 = torch.tensor([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
     tracker.begin(torch.tensor([True, True]), s0, torch.tensor([0, 1]), torch.tensor([2, 3]))
     s0[:] = -7.0  # the caller's state tensor is overwritten by later states
@@ -167,7 +169,9 @@ def test_option_tracker_keeps_s0_and_discounts_the_return() -> None:
     assert out.shape == (1,)
     assert torch.equal(out["place_cells"][0], torch.tensor([1.0, 2.0, 3.0]))  # s_0, not s_M
     assert torch.equal(out["next", "place_cells"][0], s_m[0])
-    assert int(out["action"][0]) == 2 and int(out["steps_to_next_obs"][0, 0]) == 3
+    assert int(out["action"][0]) == 2 and int(out["option_steps"][0, 0]) == 3
+    # the bootstrap's discount: gamma once per option (Eq. 6), or gamma^M (semi-MDP)
+    assert int(out["steps_to_next_obs"][0, 0]) == (3 if smdp else 1)
     assert math.isclose(
         float(out["next", "reward"][0, 0]), 0.5 - 0.05 * GAMMA + 2.0 * GAMMA**2, rel_tol=1e-6
     )
@@ -233,7 +237,7 @@ def test_target_gives_plus_two_and_ends_episode_and_option(corridor) -> None:
     assert bool(last["option_end"][0]) and bool(last["low_terminated"][0])
     high = last["high"]
     assert high.shape == (1,) and bool(high["next", "terminated"][0, 0])
-    assert int(high["steps_to_next_obs"][0, 0]) == 2
+    assert int(high["option_steps"][0, 0]) == 2 and int(high["steps_to_next_obs"][0, 0]) == 1
     # the first step went 5.0 -> 5.5: node 2 -> 2 (bands of 2.5), no penalty
     assert float(infos[0]["r_e"][0]) == 0.0
 
@@ -267,30 +271,46 @@ def test_node_change_penalty_subgoal_reward_and_step_cost(corridor) -> None:
     assert not bool(infos[0]["option_end"][0])
 
 
-def test_option_times_out_after_option_steps(corridor) -> None:
+@pytest.mark.parametrize("ends_episode", [True, False])
+def test_option_times_out_after_option_steps(corridor, ends_episode) -> None:
     world, cache = corridor
-    trainer = _trainer(world, cache, max_steps=1000)
+    cfg = small_agent("hrl", envs=1, eval_episodes=1)
+    make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
+    trainer = NavigationTrainer(
+        cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], timeout_ends_episode=ends_episode
+    )
     trainer.episodes = trainer.cfg.phase1_episodes  # phase 2: options of up to option_steps
     obs = _place(trainer.env, (2.0, 2.0))
     _force(trainer, 0, 3)
     actions = iter([2, 6] * 100)  # north, south, ...: never reaches node 3
     trainer.low.act = lambda td, explore: torch.tensor([next(actions)])
-    ends = []
+    ends, infos = [], []
     for _ in range(trainer.cfg.option_steps + 1):
         info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
         ends.append(bool(info["option_end"][0]))
-        if ends[-1]:
-            high = info["high"]
-    assert ends.index(True) == trainer.cfg.option_steps - 1  # ends on its 30th step
-    assert not bool(high["next", "terminated"][0, 0]) and int(high["steps_to_next_obs"][0, 0]) == 30
+        infos.append((info, obs))
+    t = trainer.cfg.option_steps - 1
+    assert ends.index(True) == t  # ends on its 30th step
+    info, obs = infos[t]
+    high = info["high"]
+    assert int(high["option_steps"][0, 0]) == 30 and bool(info["failed"][0])
+    # a time-out is a failure for H_DQN (terminal, no bootstrap) or only the option's end
+    flags = high["next", "terminated"][0, 0], high["next", "done"][0, 0]
+    assert bool(flags[0]) == bool(flags[1]) == ends_episode
+    assert bool(info["done"][0]) == bool(info["terminated"][0]) == ends_episode
+    assert not bool(info["low_terminated"][0])  # L_DQN bootstraps through a time limit
+    moved = not torch.allclose(obs["pose"][0, :2], info["pose"][0, :2])
+    assert moved == ends_episode  # the robot restarts (random start) when the episode ends
     assert ends[-1] is False  # a new option started
-    trainer.episodes = 0  # phase 1: options of up to phase1_option_steps
+    trainer.episodes = 0  # phase 1: options of up to phase1_option_steps, episodes go on
     trainer.tracker.active[:] = False
-    lengths = [
-        int(trainer._step(trainer.env, obs, trainer.tracker, True)[0]["option_end"][0])
+    steps = [
+        trainer._step(trainer.env, obs, trainer.tracker, True)[0]
         for _ in range(trainer.cfg.phase1_option_steps)
     ]
-    assert lengths == [0] * (trainer.cfg.phase1_option_steps - 1) + [1]
+    assert [int(i["option_end"][0]) for i in steps] == [0] * (cfg.phase1_option_steps - 1) + [1]
+    assert not bool(steps[-1]["done"][0])
+    assert bool(steps[-1]["high"]["next", "terminated"][0, 0]) == ends_episode
 
 
 def test_episode_truncated_after_max_steps(corridor) -> None:
@@ -326,3 +346,73 @@ def test_low_level_transition_keeps_the_subgoal(corridor) -> None:
     assert torch.equal(td["place_cells"], infos[0]["cells"])
     assert torch.equal(td["next", "place_cells"], infos[0]["next_cells"])
     assert math.isclose(float(td["next", "reward"][0, 0]), -0.01, abs_tol=1e-6)
+
+
+# ---------------------------------------------------------------------------- current-node mask
+def test_action_mask_restricts_choices_and_the_double_dqn_target() -> None:
+    torch.manual_seed(0)
+    learner = DoubleDQN(
+        H_DQN(3, 4, hidden=(8,)),
+        ["place_cells"],
+        4,
+        lr=1e-3,
+        gamma=GAMMA,
+        buffer_size=64,
+        batch_size=4,
+        eps_init=1.0,
+        action_mask_key="action_mask",
+    )
+    n = 256
+    cells = torch.randn(n, 3)
+    forbidden = torch.randint(4, (n,))
+    mask = torch.nn.functional.one_hot(forbidden, 4) == 0
+    obs = TensorDict(place_cells=cells, action_mask=mask, batch_size=[n])
+    for explore in (False, True):  # greedy, and epsilon = 1 (uniformly random)
+        a = learner.act(obs, explore)
+        assert not bool((a == forbidden).any())
+    # the target's argmax at s' only over the actions allowed there
+    td = _batch(8)
+    td["action_mask"] = torch.ones(8, 4, dtype=torch.bool)
+    with torch.no_grad():
+        online_next = learner.qnet(td["next", "place_cells"])
+    best = online_next.argmax(-1)
+    next_mask = torch.nn.functional.one_hot(best, 4) == 0  # forbid the unmasked argmax
+    td["next", "action_mask"] = next_mask
+    learner.loss(td)
+    with torch.no_grad():
+        with learner.loss.target_value_network_params.to_module(learner.loss.value_network):
+            target_next = learner.qnet(td["next", "place_cells"])
+        pick = online_next.masked_fill(~next_mask, -torch.inf).argmax(-1)
+        q = learner.qnet(td["place_cells"])[torch.arange(8), td["action"]]
+        alive = (~td["next", "terminated"].reshape(8)).float()
+        y = td["next", "reward"].reshape(8) + GAMMA * alive * target_next[torch.arange(8), pick]
+    assert torch.allclose(td["td_error"].reshape(-1), (q - y) ** 2, atol=1e-5)
+
+
+@pytest.mark.parametrize("mask", [True, False])
+def test_high_level_never_picks_the_current_node(corridor, mask) -> None:
+    world, cache = corridor
+    cfg = small_agent("hrl", envs=8, eval_episodes=2)
+    make_env = env_factory(cache, 4, world, step_size=0.5)
+    trainer = NavigationTrainer(
+        cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], mask_current_node=mask
+    )
+    obs = trainer.env.reset()
+    stays, total = 0, 0
+    for _ in range(200):
+        need = ~trainer.tracker.active
+        node = obs["pc_node"].clone()
+        info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
+        stays += int((info["goal"][need] == node[need]).sum())
+        total += int(need.sum())
+        high = info["high"]
+        if mask and high.shape[0]:  # the stored masks: s_0's node and s_M's node
+            assert not bool(high["action_mask"].gather(1, high["pc_node"][:, None]).any())
+            allowed_next = high["next", "action_mask"]
+            assert allowed_next.shape == (high.shape[0], 4)
+            assert bool((allowed_next.sum(-1) == 3).all())
+    assert total > 50
+    assert (stays == 0) if mask else (stays > 0)  # eps_H = 1: uniform over 4 (or 3) nodes
+    table = trainer.subgoals()
+    if mask:
+        assert all(g != k for k, g in enumerate(table))

@@ -1,7 +1,11 @@
 """Learning test: on a small corridor, with place cells from SFA trained on a quick exploration
-there and a 4-node PC-GWR, both agents learn to reach the target from the fixed start (greedy
-success >= 90%). The paper's learning rates, discount and loss; batched robots, fewer but larger
-updates and a coarse step (0.5) keep it to seconds of training."""
+there and a 4-node PC-GWR, both agents learn to reach the target from the fixed start. One run
+passed or failed on numerically tiny changes elsewhere (a renderer change), so the criterion
+(:func:`learned`) looks at the last 3 evaluations, not the last one, and a majority of the first
+3 informative seeds must pass (seeds whose untrained networks already walk to the target, which
+one action does here, are skipped: they cannot show learning). The same criterion fails for
+agents that never update (the control). The paper's learning rates, discount and loss; batched
+robots, fewer but larger updates and a coarse step (0.5) keep it to seconds of training."""
 
 from __future__ import annotations
 
@@ -16,6 +20,12 @@ from navhrl.envs import PanoramaRenderer, World
 from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.modules import GWR, HierarchicalSFA
 from tests.nav_worlds import CORRIDOR, env_factory
+
+EPISODES = 400
+ENV = {"step_size": 0.5, "max_steps": 200, "target_radius": 1.5}
+#: a majority of these seeds must learn (a single seed passed or failed on numerically tiny
+#: changes elsewhere, e.g. in the renderer)
+SEEDS = (0, 1, 2, 3, 4)
 
 LAYERS = [
     {"grid": (63, 9), "field": (10, 8), "stride": (5, 4), "sfa_dim": 8, "output_dim": 8},
@@ -44,8 +54,13 @@ def corridor_setup():
         torch.set_num_threads(threads)
 
 
-def _agent(kind: str, episodes: int = 400) -> AgentConfig:
-    level = {"batch_size": 64, "updates_per_transition": 0.25, "warmup": 256, "target_update": 100}
+def _agent(kind: str, seed: int, episodes: int = EPISODES, learn: bool = True) -> AgentConfig:
+    level = {
+        "batch_size": 64,
+        "updates_per_transition": 0.25 if learn else 0.0,  # 0: no update ever (the control)
+        "warmup": 256,
+        "target_update": 100,
+    }
     return AgentConfig(
         kind=kind,
         episodes=episodes,
@@ -65,22 +80,20 @@ def _agent(kind: str, episodes: int = 400) -> AgentConfig:
         ),
         # the flat baseline: extrinsic rewards only (no -0.05 per node change)
         rewards=AgentRewardsConfig(node_change=-0.05 if kind == "hrl" else 0.0),
-        eval_every=episodes // 4,
+        eval_every=episodes // 8,
         eval_episodes=8,
         checkpoint_every=10**9,
+        seed=seed,
     )
 
 
-@pytest.mark.parametrize("kind", ["ddqn", "hrl"])
-def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
-    world, cache, gwr = corridor_setup
+def _train(setup, kind: str, seed: int, learn: bool = True) -> tuple[NavigationTrainer, list]:
+    world, cache, gwr = setup
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        cfg = _agent(kind)
-        make_env = env_factory(
-            cache, gwr.n_nodes, world, step_size=0.5, max_steps=200, target_radius=1.5
-        )
+        cfg = _agent(kind, seed, learn=learn)
+        make_env = env_factory(cache, gwr.n_nodes, world, **ENV)
         states = cache.cells[cache.free].reshape(-1, cache.n_cells)
         trainer = NavigationTrainer(
             cfg, make_env, cache.n_cells, gwr.n_nodes, gwr.weights, (states.mean(0), states.std(0))
@@ -88,12 +101,66 @@ def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
         history = trainer.train()
     finally:
         torch.set_num_threads(threads)
-    last = history[-1]
-    assert history[0]["episode"] == 0 and last["episode"] >= cfg.episodes
-    # training episodes from random starts: mostly collisions at first, mostly the target at the end
+    assert history[0]["episode"] == 0 and history[-1]["episode"] >= cfg.episodes
+    return trainer, history
+
+
+def informative(history: list[dict]) -> bool:
+    """The untrained networks' greedy policy (the evaluation before training) does not already
+    reach the target: one action everywhere (east) solves the corridor from the fixed start, and
+    a seed whose initialisation happens to pick it can show nothing about learning."""
+    return history[0]["success"] < 0.9
+
+
+def learned(trainer: NavigationTrainer, history: list[dict]) -> tuple[bool, str]:
+    """The run learned the task: the untrained networks' greedy policy failed (it is
+    :func:`informative`), at least 2 of the last 3 greedy evaluations (8 episodes each from the
+    fixed start) reach the target in >= 90% of the episodes with a reward > 1.5 and a length < 40
+    (the corridor is ~9 steps long), and training returns from random starts rise to mostly the
+    target (mean of the last 50 episodes > 1, and 0.5 above the first 50)."""
     returns = torch.tensor(trainer.train_returns)
-    assert returns[:50].mean() < 0.0 and returns[-50:].mean() > 1.0, returns
-    assert last["success"] >= 0.9, history
-    assert last["reward"] > 1.5 and last["length"] < 40  # the corridor is ~9 steps long
-    if kind == "hrl":
-        assert trainer.high.updates > 0 and len(trainer.subgoal_table) == len(history)
+    first, last = float(returns[:50].mean()), float(returns[-50:].mean())
+    good = [r["success"] >= 0.9 and r["reward"] > 1.5 and r["length"] < 40 for r in history[-3:]]
+    checks = {
+        "the untrained policy fails": informative(history),
+        "2 of the last 3 evaluations succeed": sum(good) >= 2,
+        "returns rise": last > max(1.0, first + 0.5),
+    }
+    failed = [k for k, ok in checks.items() if not ok]
+    curve = [(r["episode"], r["success"], round(r["reward"], 2), r["length"]) for r in history]
+    return not failed, (
+        f"failed: {failed}; returns {first:.2f} -> {last:.2f}; "
+        f"(episode, success, reward, length): {curve}"
+    )
+
+
+@pytest.mark.parametrize("kind", ["ddqn", "hrl"])
+def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
+    """A majority of the first 3 informative seeds (see :func:`informative`) must learn; it stops
+    as soon as the outcome is decided (2 runs when the first two agree)."""
+    need, runs = 2, 3
+    passed, tried, reports = 0, 0, []
+    for seed in SEEDS:
+        trainer, history = _train(corridor_setup, kind, seed)
+        if not informative(history):
+            reports.append(f"seed {seed}: skipped, the untrained policy already succeeds")
+            continue
+        ok, why = learned(trainer, history)
+        passed, tried = passed + ok, tried + 1
+        reports.append(f"seed {seed}: {'ok' if ok else why}")
+        if kind == "hrl" and ok:
+            assert trainer.high.updates > 0 and len(trainer.subgoal_table) == len(history)
+        if passed >= need or passed + runs - tried < need:
+            break
+    print(f"{kind}:", "; ".join(r[:200] for r in reports))
+    assert passed >= need, "\n".join(reports)
+
+
+def test_the_criterion_fails_for_an_agent_that_does_not_learn(corridor_setup) -> None:
+    """The control: the same runs without a single update (networks stay at initialisation)."""
+    for kind in ("ddqn", "hrl"):
+        for seed in SEEDS[:1]:
+            trainer, history = _train(corridor_setup, kind, seed, learn=False)
+            assert trainer.low.updates == 0
+            ok, why = learned(trainer, history)
+            assert not ok, why

@@ -65,6 +65,10 @@ def _base_env(env: EnvBase) -> EnvBase:
     return getattr(env, "base_env", env)
 
 
+def _ratio(a: int, b: int) -> float:
+    return a / b if b else float("nan")
+
+
 def latest_checkpoint(folder: str | Path) -> Path | None:
     """The newest complete checkpoint under ``folder`` (``latest.json``), or ``None``."""
     pointer = Path(folder) / "latest.json"
@@ -82,6 +86,7 @@ def _learner(
     agent: AgentConfig,
     device: torch.device,
     seed: int,
+    action_mask_key: str | None = None,
 ) -> DoubleDQN:
     return DoubleDQN(
         net,
@@ -101,6 +106,7 @@ def _learner(
         max_grad_norm=agent.max_grad_norm,
         device=device,
         seed=seed,
+        action_mask_key=action_mask_key,
     )
 
 
@@ -119,6 +125,20 @@ class NavigationTrainer:
             (used when ``cfg.normalize_inputs``; clipped to ``cfg.input_clip`` std).
         device: device of the networks and replay memories.
         progress: show a tqdm progress bar.
+        mask_current_node: H_DQN never picks the node the robot is in (greedy, random and in
+            the Double-DQN target's ``argmax``). Otherwise that choice is a one-step option with
+            ``R = 0`` ("stay"), an absorbing choice of value 0 that a greedy H_DQN whose other
+            values are still negative (the target not yet found) repeats for the whole
+            episode; Figure 10 too generates a new subgoal on every node change. Default True.
+        timeout_ends_episode: an option that times out without reaching its subgoal is a
+            failure (Section 5.4.1: "the episode terminates without a positive reward. This
+            encourages the high-level policy to always select the nearby subgoals"): terminal for
+            H_DQN's transition, and outside phase 1 it ends the episode (the robot restarts;
+            in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
+            is not a state of the option). Default True; False: only the option ends.
+        smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
+            semi-MDP form) instead of the paper's ``gamma`` per option (Eq. 4/6; the default;
+            see :mod:`navhrl.collectors.options` for why it matters here).
     """
 
     def __init__(
@@ -131,10 +151,16 @@ class NavigationTrainer:
         cell_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
         device: torch.device | str = "cpu",
         progress: bool = False,
+        smdp: bool = False,
+        mask_current_node: bool = True,
+        timeout_ends_episode: bool = True,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
         self.cfg, self.device, self.progress = cfg, torch.device(device), progress
+        self.smdp = bool(smdp)
+        self.mask_current_node = bool(mask_current_node) and cfg.kind == "hrl"
+        self.timeout_ends_episode = bool(timeout_ends_episode)
         self.hierarchical = cfg.kind == "hrl"
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         self.rewards = Rewards(
@@ -154,7 +180,14 @@ class NavigationTrainer:
         self.low = _learner(cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed)
         self.high = (
             _learner(
-                cfg.high, high_net, ["place_cells"], self.n_nodes, cfg, self.device, cfg.seed + 1
+                cfg.high,
+                high_net,
+                ["place_cells"],
+                self.n_nodes,
+                cfg,
+                self.device,
+                cfg.seed + 1,
+                "action_mask" if self.mask_current_node else None,
             )
             if self.hierarchical
             else None
@@ -162,7 +195,7 @@ class NavigationTrainer:
         self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
-        self.tracker = OptionTracker(cfg.envs, self.n_cells, cfg.gamma, self.device)
+        self.tracker = OptionTracker(cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp)
         self.episodes = 0  # finished training episodes
         self.env_steps = 0
         self.history: list[dict[str, Any]] = []
@@ -176,11 +209,21 @@ class NavigationTrainer:
         self.train_returns: list[float] = []
         self.timings = {"act_env": 0.0, "learn": 0.0, "eval": 0.0, "checkpoint": 0.0}
         self._global_rng_seeded = False
+        # training options since the last evaluation: ended, ended by reaching the subgoal,
+        # ended by reaching a subgoal other than the start node (a real move)
+        self._options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
 
     # ------------------------------------------------------------------ one step, train or eval
     @property
     def phase(self) -> int:
         return 1 if self.episodes < self.cfg.phase1_episodes else 2
+
+    def _high_obs(self, cells: torch.Tensor, node: torch.Tensor) -> TensorDict:
+        """H_DQN's input: place cells (and the mask of allowed subgoals: not the node)."""
+        td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
+        if self.mask_current_node:
+            td["action_mask"] = F.one_hot(node, self.n_nodes) == 0
+        return td
 
     def _option_limit(self, training: bool) -> int:
         if training and self.phase == 1:
@@ -196,9 +239,7 @@ class NavigationTrainer:
         if self.hierarchical:
             need = ~tracker.active
             if bool(need.any()):
-                g = self.high.act(
-                    TensorDict(place_cells=cells, batch_size=cells.shape[:1]), explore
-                )
+                g = self.high.act(self._high_obs(cells, node), explore)
                 tracker.begin(need, cells, node, g)
             subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
             query = TensorDict(place_cells=cells, subgoal=subgoal, batch_size=cells.shape[:1])
@@ -233,12 +274,43 @@ class NavigationTrainer:
             tracker.record(r_e)
             timeout = tracker.steps >= self._option_limit(explore)
             info["goal"] = tracker.subgoal.clone()
+            info["start"] = tracker.start_node.clone()
             info["reached"] = reached
             info["r_i"] = intrinsic_reward(reached, collided, self.rewards)
             info["low_terminated"] = terminated | reached | collided
             info["option_end"] = reached | done | timeout
-            info["high"] = tracker.end(info["option_end"], next_cells, terminated, done)
+            # an option that runs out of steps is a failure: "the episode terminates without a
+            # positive reward. This encourages the high-level policy to always select the nearby
+            # subgoals" (Section 5.4.1): terminal for H_DQN's transition and, outside phase 1
+            # (whose short random options only pre-train L_DQN), the end of the episode
+            failed = timeout & ~reached & ~done
+            high_terminated, high_done = terminated, done
+            if self.timeout_ends_episode:
+                high_terminated, high_done = terminated | failed, done | failed
+                if not (explore and self.phase == 1) and bool(failed.any()):
+                    next_obs = self._reset_robots(env, next_obs, failed)
+                    terminated, done = high_terminated, high_done
+                    info["terminated"], info["done"] = terminated, done
+            info["failed"] = failed
+            high = tracker.end(info["option_end"], next_cells, high_terminated, high_done)
+            if self.mask_current_node:
+                ended = info["option_end"]
+                high["action_mask"] = F.one_hot(high["pc_node"], self.n_nodes) == 0
+                high["next", "action_mask"] = F.one_hot(next_node[ended], self.n_nodes) == 0
+            info["high"] = high
         return info, next_obs
+
+    @staticmethod
+    def _reset_robots(env: EnvBase, next_obs: TensorDictBase, mask: torch.Tensor) -> TensorDictBase:
+        """Start new episodes for the robots in ``mask`` (the env's partial reset); the others
+        keep ``next_obs``."""
+        n = mask.shape[0]
+        fresh = env.reset(TensorDict(_reset=mask.reshape(n, 1), batch_size=[n], device=mask.device))
+        out = next_obs.clone(False)
+        for key in _OBS_KEYS:
+            m = mask.reshape(n, *([1] * (fresh[key].ndim - 1)))
+            out[key] = torch.where(m, fresh[key], next_obs[key])
+        return out
 
     def _low_transitions(self, info: dict[str, torch.Tensor]) -> TensorDict:
         n = info["action"].shape[0]
@@ -274,6 +346,7 @@ class NavigationTrainer:
         phase = self.phase
         self.low.extend(self._low_transitions(info))
         if self.hierarchical:
+            self._count_options(info, self._options)
             high = info["high"].exclude("pc_node")
             self.high.extend(high, credit=phase == 2)
         self.env_steps += info["action"].shape[0]
@@ -295,6 +368,18 @@ class NavigationTrainer:
             self.high.learn()
         self.timings["act_env"] += mid - start
         self.timings["learn"] += time.perf_counter() - mid
+
+    @staticmethod
+    def _count_options(info: dict[str, torch.Tensor], counts: dict[str, int]) -> None:
+        """Add this step's ended options to ``counts`` (option success rate: a diagnostic)."""
+        end = info["option_end"]
+        if not bool(end.any()):
+            return
+        move = end & (info["goal"] != info["start"])
+        counts["ended"] += int(end.sum())
+        counts["reached"] += int((end & info["reached"]).sum())
+        counts["moves"] += int(move.sum())
+        counts["moves_reached"] += int((move & info["reached"]).sum())
 
     def run_steps(self, n: int) -> None:
         """Run ``n`` iterations of the training loop (all robots step once each; acting,
@@ -373,14 +458,17 @@ class NavigationTrainer:
         env, n = self.eval_env, self.cfg.eval_episodes
         env.set_seed(self.cfg.seed + 10_000)
         obs = env.reset()
-        tracker = OptionTracker(n, self.n_cells, self.cfg.gamma, self.device)
+        tracker = OptionTracker(n, self.n_cells, self.cfg.gamma, self.device, self.smdp)
         active = torch.ones(n, dtype=torch.bool, device=self.device)
         ret = torch.zeros(n, device=self.device)
         length = torch.zeros(n, dtype=torch.long, device=self.device)
         success = torch.zeros(n, dtype=torch.bool, device=self.device)
         traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
+        options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
         while bool(active.any()):
             info, obs = self._step(env, obs, tracker, explore=False)
+            if self.hierarchical:
+                self._count_options({k: v[active] for k, v in info.items() if k != "high"}, options)
             if bool(active[0]):
                 traj["pose"].append(info["pose"][0].tolist())
                 traj["node"].append(int(info["next_node"][0]))
@@ -407,6 +495,15 @@ class NavigationTrainer:
             "loss_low": self.low.last_loss,
             "loss_high": self.high.last_loss if self.hierarchical else float("nan"),
         }
+        # option statistics (HRL; NaN when none ended): the fraction of options that ended by
+        # reaching their subgoal, overall and among "moves" (subgoal != the option's start node),
+        # in these greedy episodes and in training since the previous evaluation
+        for prefix, counts in (("eval", options), ("train", self._options)):
+            row[f"{prefix}_options"] = counts["ended"]
+            row[f"{prefix}_option_success"] = _ratio(counts["reached"], counts["ended"])
+            row[f"{prefix}_move_share"] = _ratio(counts["moves"], counts["ended"])
+            row[f"{prefix}_move_success"] = _ratio(counts["moves_reached"], counts["moves"])
+        self._options = dict.fromkeys(self._options, 0)
         return row
 
     @torch.no_grad()
@@ -415,6 +512,9 @@ class NavigationTrainer:
         if not self.hierarchical or self.node_cells is None:
             return []
         q = self.high.qnet(self.node_cells)
+        if self.mask_current_node:  # the prototype of node k is a state in node k
+            own = torch.eye(self.n_nodes, dtype=torch.bool, device=q.device)
+            q = q.masked_fill(own, -torch.inf)
         return q.argmax(-1).tolist()
 
     @torch.no_grad()
@@ -449,6 +549,7 @@ class NavigationTrainer:
                 "next_eval": self.next_eval,
                 "next_checkpoint": self.next_checkpoint,
             },
+            "options": dict(self._options),
             "history": self.history,
             "subgoal_table": self.subgoal_table,
             "last_trajectory": self.last_trajectory,
@@ -487,6 +588,8 @@ class NavigationTrainer:
         c = state["counters"]
         self.episodes, self.env_steps = int(c["episodes"]), int(c["env_steps"])
         self.next_eval, self.next_checkpoint = int(c["next_eval"]), int(c["next_checkpoint"])
+        if "options" in state:  # checkpoints before the option statistics have none
+            self._options = {k: int(v) for k, v in state["options"].items()}
         self.history = [dict(r) for r in state["history"]]
         self.subgoal_table = [dict(r) for r in state["subgoal_table"]]
         self.last_trajectory = {k: list(v) for k, v in state["last_trajectory"].items()}

@@ -15,9 +15,14 @@ An option (:class:`OptionTracker`) starts when the high level picks ``g`` in sta
 runs at least one low-level step. It ends when a step ends in node ``g`` (reached), when the
 episode ends (target, collision, ``max_steps``), or after ``option_steps`` (100) steps without
 reaching ``g``. Its high-level transition is ``(s_0, g, R, s_M)`` with
-``R = sum_{k<M} gamma^k r^e_k`` and ``steps_to_next_obs = M``, so the learner discounts the
-bootstrap by ``gamma^M`` (see :mod:`navhrl.losses.ddqn`). ``s_0`` is copied when the option
-starts and never overwritten by later states.
+``R = sum_{k<M} gamma^k r^e_k``. The bootstrap of ``Q_H(s_M, .)`` is discounted by ``gamma`` once
+per option, as the paper's Eq. 4 and 6 write it (``steps_to_next_obs = 1``; ``smdp=True``: by
+``gamma^M``, the semi-MDP form, ``steps_to_next_obs = M``; see :mod:`navhrl.losses.ddqn`). The
+difference matters on this task: with ``gamma^M`` the target's +2 after ~400 steps is worth
+``2 * 0.99^400 = 0.04`` at the start, less than the -0.05 node-change penalties on the way, so
+"never leave the current node" (value 0) is the optimal high-level policy. The option length
+``M`` is stored as ``option_steps`` either way. ``s_0`` is copied when the option starts and
+never overwritten by later states.
 """
 
 from __future__ import annotations
@@ -64,8 +69,16 @@ class OptionTracker:
     ``subgoal`` (g), the discounted extrinsic return ``ret`` (R) and the length ``steps`` (M).
     """
 
-    def __init__(self, batch: int, n_cells: int, gamma: float, device: torch.device | str = "cpu"):
+    def __init__(
+        self,
+        batch: int,
+        n_cells: int,
+        gamma: float,
+        device: torch.device | str = "cpu",
+        smdp: bool = False,
+    ):
         self.gamma = float(gamma)
+        self.smdp = bool(smdp)
         dev = torch.device(device)
         self.active = torch.zeros(batch, dtype=torch.bool, device=dev)
         self.start_cells = torch.zeros(batch, n_cells, device=dev)
@@ -103,15 +116,18 @@ class OptionTracker:
         done: torch.Tensor,
     ) -> TensorDict:
         """End the options where ``mask``; return their high-level transitions ``[n]``:
-        ``place_cells = s_0``, ``action = g``, ``steps_to_next_obs = M`` and ``next``:
+        ``place_cells = s_0``, ``action = g``, ``option_steps = M``, ``steps_to_next_obs``
+        (``1``: the paper's one ``gamma`` per option; ``M`` with ``smdp``) and ``next``:
         ``place_cells = s_M``, ``reward = R``, ``terminated`` / ``done`` of the episode."""
         idx = mask.nonzero()[:, 0]
         n = len(idx)
+        ones = torch.ones_like(self.steps[idx, None])
         out = TensorDict(
             place_cells=self.start_cells[idx].clone(),
             pc_node=self.start_node[idx].clone(),
             action=self.subgoal[idx].clone(),
-            steps_to_next_obs=self.steps[idx, None].clone(),
+            option_steps=self.steps[idx, None].clone(),
+            steps_to_next_obs=self.steps[idx, None].clone() if self.smdp else ones,
             next=TensorDict(
                 place_cells=next_cells[idx].detach().clone(),
                 reward=self.ret[idx, None].clone(),

@@ -61,6 +61,10 @@ class DoubleDQN:
         max_grad_norm: clip the gradient norm (``None``: no clipping, as in the paper).
         device: device of the network and the replay memory.
         seed: seed of the replay memory's sampling generator.
+        action_mask_key: a boolean key ``[..., n_actions]`` (True = allowed) read when acting
+            (greedy and random choices) and in the Double-DQN target (the online network's
+            ``argmax_a'`` at ``s'`` only over the actions allowed in ``s'``); ``None``: all
+            actions always allowed.
     """
 
     def __init__(
@@ -83,6 +87,7 @@ class DoubleDQN:
         max_grad_norm: float | None = None,
         device: torch.device | str = "cpu",
         seed: int = 0,
+        action_mask_key: str | None = None,
     ) -> None:
         if not 0 < gamma <= 1:
             raise ValueError(f"gamma must be in (0, 1], got {gamma}")
@@ -96,11 +101,19 @@ class DoubleDQN:
         self.device = torch.device(device)
         self.n_actions = int(n_actions)
         self.in_keys = list(in_keys)
+        self.action_mask_key = action_mask_key
+        self.act_keys = self.in_keys + ([action_mask_key] if action_mask_key else [])
         self.spec = Categorical(self.n_actions, device=self.device)
         self.qnet = qnet.to(self.device)
-        self.actor = QValueActor(self.qnet, in_keys=self.in_keys, spec=self.spec)
+        self.actor = QValueActor(
+            self.qnet, in_keys=self.in_keys, spec=self.spec, action_mask_key=action_mask_key
+        )
         self.egreedy = EGreedyModule(
-            self.spec, eps_init=eps_init, eps_end=eps_end, annealing_num_steps=int(eps_anneal)
+            self.spec,
+            eps_init=eps_init,
+            eps_end=eps_end,
+            annealing_num_steps=int(eps_anneal),
+            action_mask_key=action_mask_key,
         ).to(self.device)
         self.policy = TensorDictSequential(self.actor, self.egreedy)
         self.loss = DQNLoss(
@@ -140,7 +153,7 @@ class DoubleDQN:
     @torch.no_grad()
     def act(self, td: TensorDictBase, explore: bool) -> torch.Tensor:
         """Actions for a batch of observations: epsilon-greedy or greedy (``argmax Q``)."""
-        out = (self.policy if explore else self.actor)(td.select(*self.in_keys))
+        out = (self.policy if explore else self.actor)(td.select(*self.act_keys))
         return out["action"]
 
     # ---------------------------------------------------------------- learning
