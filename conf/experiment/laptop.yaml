@@ -10,6 +10,9 @@ encoder:
   analysis:
     spacing: 3.0              # firing-map grid step (paper scale: 2.0)
     headings: 18              # 20 deg steps (paper scale: 36)
+map:
+  max_fits: 120               # fewer samples make the size a noisier step function of a_T: the
+                              # 36-node HD-GWR search needed 40-120 fits here (paper scale: < 40)
 agent:                        # batched robots, fewer but larger updates (as agent=hrl_fast) ...
   episodes: 3000              # ... and a 3000-episode run (paper: 44,000)
   envs: 64
