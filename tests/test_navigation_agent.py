@@ -416,3 +416,25 @@ def test_high_level_never_picks_the_current_node(corridor, mask) -> None:
     table = trainer.subgoals()
     if mask:
         assert all(g != k for k, g in enumerate(table))
+
+
+def test_hindsight_relabels_the_steps_into_the_entered_node(corridor) -> None:
+    world, cache = corridor
+    cfg = small_agent("hrl", envs=1, eval_episodes=1)
+    make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
+    protos = cache.cells[::6, 4, 0]
+    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, hindsight=5)
+    obs = _place(trainer.env, (1.0, 2.0))
+    _force(trainer, 0, 3)  # east, towards node 3 (bands of 2.5: node 1 from x = 2.5)
+    out = []
+    for _ in range(3):  # x: 1.5, 2.0, 2.5
+        info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
+        out.append(trainer._hindsight_transitions(info))
+    assert [t.shape[0] for t in out] == [0, 0, 3]
+    td = out[-1]  # newest first: the entering step, then the two before it
+    assert bool((td["subgoal"].argmax(-1) == 1).all()) and bool((td["action"] == 0).all())
+    assert td["next", "reward"].reshape(-1).tolist() == pytest.approx([0.2, -0.01, -0.01])
+    assert td["next", "terminated"].reshape(-1).tolist() == [True, False, False]
+    assert torch.equal(td["next", "place_cells"][1], td["place_cells"][0])  # a chain of steps
+    info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)  # x = 3: no entry
+    assert trainer._hindsight_transitions(info).shape[0] == 0

@@ -136,6 +136,11 @@ class NavigationTrainer:
             H_DQN's transition, and outside phase 1 it ends the episode (the robot restarts;
             in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
             is not a state of the option). Default True; False: only the option ends.
+        hindsight: relabel up to this many of each robot's latest low-level steps with the node
+            it has just entered as their subgoal (reached on the entering step, +0.2 and
+            terminal; -0.01 before), stored in D_L next to the real transitions without extra
+            updates (more positive examples for L_DQN; after Andrychowicz et al.'s hindsight
+            experience replay). Not in the paper; 0 (default): off.
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form) instead of the paper's ``gamma`` per option (Eq. 4/6; the default;
             see :mod:`navhrl.collectors.options` for why it matters here).
@@ -154,6 +159,7 @@ class NavigationTrainer:
         smdp: bool = False,
         mask_current_node: bool = True,
         timeout_ends_episode: bool = True,
+        hindsight: int = 0,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -161,6 +167,7 @@ class NavigationTrainer:
         self.smdp = bool(smdp)
         self.mask_current_node = bool(mask_current_node) and cfg.kind == "hrl"
         self.timeout_ends_episode = bool(timeout_ends_episode)
+        self.hindsight = int(hindsight) if cfg.kind == "hrl" else 0
         self.hierarchical = cfg.kind == "hrl"
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         self.rewards = Rewards(
@@ -212,6 +219,15 @@ class NavigationTrainer:
         # training options since the last evaluation: ended, ended by reaching the subgoal,
         # ended by reaching a subgoal other than the start node (a real move)
         self._options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
+        if self.hindsight:  # the latest steps of each robot, newest first
+            b, k = cfg.envs, self.hindsight
+            self._recent = {
+                "cells": torch.zeros(b, k, self.n_cells, device=self.device),
+                "action": torch.zeros(b, k, dtype=torch.long, device=self.device),
+                "next_cells": torch.zeros(b, k, self.n_cells, device=self.device),
+                "next_node": torch.zeros(b, k, dtype=torch.long, device=self.device),
+                "valid": torch.zeros(b, k, dtype=torch.bool, device=self.device),
+            }
 
     # ------------------------------------------------------------------ one step, train or eval
     @property
@@ -345,6 +361,8 @@ class NavigationTrainer:
         info, self._obs = self._step(self.env, self._obs, self.tracker, explore=True)
         phase = self.phase
         self.low.extend(self._low_transitions(info))
+        if self.hindsight:
+            self.low.extend(self._hindsight_transitions(info), credit=False)
         if self.hierarchical:
             self._count_options(info, self._options)
             high = info["high"].exclude("pc_node")
@@ -368,6 +386,48 @@ class NavigationTrainer:
             self.high.learn()
         self.timings["act_env"] += mid - start
         self.timings["learn"] += time.perf_counter() - mid
+
+    def _hindsight_transitions(self, info: dict[str, torch.Tensor]) -> TensorDict:
+        """Push this step into each robot's recent steps; for robots that entered a new node
+        (no collision), return their steps since they were last in it (at most
+        ``hindsight``) relabeled with that node as the subgoal."""
+        r = self._recent
+        new = {
+            "cells": info["cells"],
+            "action": info["action"],
+            "next_cells": info["next_cells"],
+            "next_node": info["next_node"],
+            "valid": torch.ones_like(info["done"]),
+        }
+        for key, value in new.items():
+            r[key] = torch.cat([value[:, None], r[key][:, :-1]], 1)
+        goal = info["next_node"]
+        entered = (goal != info["node"]) & ~info["collided"]
+        # step k (k steps before this one) belongs to the relabeled episode if every later step
+        # started outside the goal node (the state after step j is the start of step j - 1)
+        outside = r["next_node"] != goal[:, None]
+        outside[:, 0] = True
+        seg = entered[:, None] & r["valid"] & outside.cumprod(1).bool()
+        r["valid"] = r["valid"] & ~info["done"][:, None]  # episodes end: forget their steps
+        i, k = seg.nonzero(as_tuple=True)
+        n = len(i)
+        g = F.one_hot(goal[i], self.n_nodes).float()
+        first = k == 0
+        reward = torch.where(first, self.rewards.subgoal, self.rewards.step).reshape(n, 1)
+        return TensorDict(
+            place_cells=r["cells"][i, k],
+            subgoal=g,
+            action=r["action"][i, k],
+            next=TensorDict(
+                place_cells=r["next_cells"][i, k],
+                subgoal=g,
+                reward=reward.float(),
+                terminated=first.reshape(n, 1),
+                done=first.reshape(n, 1),
+                batch_size=[n],
+            ),
+            batch_size=[n],
+        )
 
     @staticmethod
     def _count_options(info: dict[str, torch.Tensor], counts: dict[str, int]) -> None:
@@ -550,6 +610,7 @@ class NavigationTrainer:
                 "next_checkpoint": self.next_checkpoint,
             },
             "options": dict(self._options),
+            "recent": dict(self._recent) if self.hindsight else None,
             "history": self.history,
             "subgoal_table": self.subgoal_table,
             "last_trajectory": self.last_trajectory,
@@ -588,6 +649,8 @@ class NavigationTrainer:
         c = state["counters"]
         self.episodes, self.env_steps = int(c["episodes"]), int(c["env_steps"])
         self.next_eval, self.next_checkpoint = int(c["next_eval"]), int(c["next_checkpoint"])
+        if self.hindsight and state.get("recent") is not None:
+            self._recent = {k: v.to(self.device) for k, v in state["recent"].items()}
         if "options" in state:  # checkpoints before the option statistics have none
             self._options = {k: int(v) for k, v in state["options"].items()}
         self.history = [dict(r) for r in state["history"]]
