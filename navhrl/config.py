@@ -160,6 +160,10 @@ class AgentConfig:
     input_clip: Any = 5.0
     encoding: str = "cache"
     cache_spacing: float = 0.25
+    smdp: bool = True
+    mask_current_node: bool = True
+    timeout_ends_episode: bool = True
+    hindsight: int = 0
     high: LevelConfig = field(default_factory=LevelConfig)
     low: LevelConfig = field(default_factory=LevelConfig)
     rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)

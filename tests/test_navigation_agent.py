@@ -237,7 +237,7 @@ def test_target_gives_plus_two_and_ends_episode_and_option(corridor) -> None:
     assert bool(last["option_end"][0]) and bool(last["low_terminated"][0])
     high = last["high"]
     assert high.shape == (1,) and bool(high["next", "terminated"][0, 0])
-    assert int(high["option_steps"][0, 0]) == 2 and int(high["steps_to_next_obs"][0, 0]) == 1
+    assert int(high["option_steps"][0, 0]) == 2 and int(high["steps_to_next_obs"][0, 0]) == 2
     # the first step went 5.0 -> 5.5: node 2 -> 2 (bands of 2.5), no penalty
     assert float(infos[0]["r_e"][0]) == 0.0
 

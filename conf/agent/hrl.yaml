@@ -12,6 +12,13 @@ loss_function: l2            # squared TD error, the gradient of Eq. 6-7
 max_grad_norm: null          # no gradient clipping (none in the paper)
 normalize_inputs: true       # standardise place cells: mean/std over the states (not in paper)
 input_clip: 5.0              # ... and clip them to +-5 std (ICA tails; null: no clip)
+smdp: true                   # H_DQN bootstraps with gamma^M, M = the option's steps (issue 5, Eq. 4);
+                             # false: one gamma per option (Eq. 6 as printed)
+mask_current_node: true      # H_DQN never picks the node it is in (a one-step "stay" option)
+timeout_ends_episode: true   # a timed-out option fails: terminal for H_DQN, ends the episode
+                             # ("the episode terminates without a positive reward", Sec. 5.4.1)
+hindsight: 0                 # relabel each robot's last K low-level steps with the node entered
+                             # (not in the paper; 0: off)
 encoding: cache              # cache: real encoder precomputed on a pose grid; live: render+encode
 cache_spacing: 0.25          # pose-grid step (x 8 compass headings); step size is 0.2
 # H_DQN: 30 place cells -> one Q-value per subgoal (14 PC-GWR nodes); trained on options (Eq. 6)

@@ -142,8 +142,8 @@ class NavigationTrainer:
             updates (more positive examples for L_DQN; after Andrychowicz et al.'s hindsight
             experience replay). Not in the paper; 0 (default): off.
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
-            semi-MDP form) instead of the paper's ``gamma`` per option (Eq. 4/6; the default;
-            see :mod:`navhrl.collectors.options` for why it matters here).
+            semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
+            (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
     """
 
     def __init__(
@@ -156,7 +156,7 @@ class NavigationTrainer:
         cell_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
         device: torch.device | str = "cpu",
         progress: bool = False,
-        smdp: bool = False,
+        smdp: bool = True,
         mask_current_node: bool = True,
         timeout_ends_episode: bool = True,
         hindsight: int = 0,

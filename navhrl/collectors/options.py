@@ -15,12 +15,13 @@ An option (:class:`OptionTracker`) starts when the high level picks ``g`` in sta
 runs at least one low-level step. It ends when a step ends in node ``g`` (reached), when the
 episode ends (target, collision, ``max_steps``), or after ``option_steps`` (100) steps without
 reaching ``g``. Its high-level transition is ``(s_0, g, R, s_M)`` with
-``R = sum_{k<M} gamma^k r^e_k``. The bootstrap of ``Q_H(s_M, .)`` is discounted by ``gamma`` once
-per option, as the paper's Eq. 4 and 6 write it (``steps_to_next_obs = 1``; ``smdp=True``: by
-``gamma^M``, the semi-MDP form, ``steps_to_next_obs = M``; see :mod:`navhrl.losses.ddqn`). The
-difference matters on this task: with ``gamma^M`` the target's +2 after ~400 steps is worth
-``2 * 0.99^400 = 0.04`` at the start, less than the -0.05 node-change penalties on the way, so
-"never leave the current node" (value 0) is the optimal high-level policy. The option length
+``R = sum_{k<M} gamma^k r^e_k``. The bootstrap of ``Q_H(s_M, .)`` is discounted by ``gamma^M``
+(``smdp=True``, the default and what issue 5 specifies: the semi-MDP form of Eq. 4,
+``steps_to_next_obs = M``; see :mod:`navhrl.losses.ddqn`), or by ``gamma`` once per option as
+Eq. 6 is printed (``smdp=False``, ``steps_to_next_obs = 1``). With ``gamma^M`` the target's +2
+after ~400 steps is worth ``2 * 0.99^400 = 0.04`` at the start, less than the -0.05 node-change
+penalties on the way; "never leave the current node" is then optimal unless H_DQN cannot pick
+the current node (``NavigationTrainer(mask_current_node=True)``, the default). The option length
 ``M`` is stored as ``option_steps`` either way. ``s_0`` is copied when the option starts and
 never overwritten by later states.
 """
@@ -75,7 +76,7 @@ class OptionTracker:
         n_cells: int,
         gamma: float,
         device: torch.device | str = "cpu",
-        smdp: bool = False,
+        smdp: bool = True,
     ):
         self.gamma = float(gamma)
         self.smdp = bool(smdp)

@@ -209,6 +209,10 @@ def _navigate(
         setup["cell_stats"],
         cfg.device,
         cfg.progress,
+        smdp=agent.smdp,
+        mask_current_node=agent.mask_current_node,
+        timeout_ends_episode=agent.timeout_ends_episode,
+        hindsight=agent.hindsight,
     )
     ckpt_dir = folder / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
