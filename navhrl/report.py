@@ -218,12 +218,23 @@ def table2_csv(rows: list[dict[str, Any]]) -> str:
 
 
 def _curves(group: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray]:
-    """Episodes common to all runs of a paradigm and the runs' values there ``[runs, points]``."""
-    common = sorted(set.intersection(*({row["episode"] for row in r["curve"]} for r in group)))
-    values = np.array(
-        [[{row["episode"]: row[key] for row in r["curve"]}[e] for e in common] for r in group]
-    )
-    return np.array(common), values
+    """The runs of a paradigm on one episode grid, ``(episodes, values [runs, points])``.
+
+    Batched training evaluates at slightly different episodes per run (the first evaluation
+    after a multiple of ``eval_every`` episodes finished), so every run is linearly interpolated
+    onto the evaluation episodes of the run with most of them, within the range all runs cover.
+    """
+    curves = [
+        (
+            np.array([row["episode"] for row in r["curve"]]),
+            np.array([row[key] for row in r["curve"]]),
+        )
+        for r in group
+    ]
+    end = min(ep[-1] for ep, _ in curves)
+    grid = max((ep for ep, _ in curves), key=len)
+    grid = grid[grid <= end]
+    return grid, np.stack([np.interp(grid, ep, val) for ep, val in curves])
 
 
 def figure9(nav_runs: list[dict[str, Any]]):

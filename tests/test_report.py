@@ -94,3 +94,15 @@ def test_tracker_writes_every_numeric_metric_to_csv(tmp_path) -> None:
 def test_tracker_mode_typo_is_an_error(tmp_path) -> None:
     with pytest.raises(ValueError, match="'ofline'"):
         Tracker(tmp_path, {}, mode="ofline")
+
+
+def test_curves_of_runs_evaluated_at_different_episodes_are_interpolated() -> None:
+    from navhrl.report import _curves
+
+    run_a = {"curve": [{"episode": e, "reward": r} for e, r in ((0, 0.0), (500, 1.0), (1000, 2.0))]}
+    run_b = {
+        "curve": [{"episode": e, "reward": r} for e, r in ((0, 0.0), (510, 0.51), (990, 0.99))]
+    }
+    episodes, values = _curves([run_a, run_b], "reward")
+    assert episodes.tolist() == [0, 500]  # run a's grid, up to the shorter run's end (990)
+    assert values[:, 1] == pytest.approx([1.0, 0.5])
