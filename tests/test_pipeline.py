@@ -209,3 +209,20 @@ def test_report_page_loads_in_a_real_browser(pipeline_runs, tmp_path) -> None:
     assert "Table 2" in headings and any(h.startswith("Table 1") for h in headings)
     assert len(tables) == 2 and first_rows[0].startswith("HRL-6")
     assert (tmp_path / "report.png").stat().st_size > 10_000
+
+
+def test_a_failing_sweep_job_does_not_lose_the_others(pipeline_runs, tmp_path) -> None:
+    """One job of a joblib sweep fails (a 1-node map is an error); the sweep reports the
+    failure, the other job's results are complete and the report aggregates them."""
+    cache = pipeline_runs[0].parent / "cache"
+    sweep = tmp_path / "sweep"
+    proc = subprocess.run(
+        [*APP, "-m", "debug=smoke", "map.nodes=1,6", "pipeline.baseline_agent=null",
+         "tracking=disabled", "threads=1", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+         f"paths.cache_dir={cache}", f"hydra.sweep.dir={sweep}"],
+        env=ENV, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode != 0 and "n_nodes must be >= 2, got 1" in proc.stderr
+    assert not (sweep / "0" / "pipeline.json").exists()
+    assert _json(sweep / "1" / "navigate-hrl" / "summary.json")["paradigm"] == "HRL-6"
+    assert "1 navigation runs" in _run(["report", str(sweep)]).stdout
