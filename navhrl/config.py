@@ -164,6 +164,8 @@ class AgentConfig:
     mask_current_node: bool = True
     timeout_ends_episode: bool = True
     hindsight: int = 0
+    explore_repeat: int = 1
+    target_subgoal: bool = True
     high: LevelConfig = field(default_factory=LevelConfig)
     low: LevelConfig = field(default_factory=LevelConfig)
     rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)

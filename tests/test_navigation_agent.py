@@ -438,3 +438,37 @@ def test_hindsight_relabels_the_steps_into_the_entered_node(corridor) -> None:
     assert torch.equal(td["next", "place_cells"][1], td["place_cells"][0])  # a chain of steps
     info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)  # x = 3: no entry
     assert trainer._hindsight_transitions(info).shape[0] == 0
+
+
+@pytest.mark.parametrize("target_node", [3, None])
+def test_the_target_nodes_option_ends_at_the_target(corridor, target_node) -> None:
+    world, cache = corridor
+    cfg = small_agent("hrl", envs=1, eval_episodes=1)
+    # target (8, 2) within 0.3: entering node 3 (x >= 7.5) is not reaching the target
+    make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
+    protos = cache.cells[::6, 4, 0]
+    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, target_node=target_node)
+    infos = _run(trainer, (6.5, 2.0), action=0, subgoal=3, steps=5)  # east: x 7.0, 7.5, 8.0
+    entering = infos[1]
+    assert int(entering["next_node"][0]) == 3 and not bool(entering["at_target"][0])
+    if target_node is None:  # entering the node reaches it
+        assert bool(entering["reached"][0]) and bool(entering["option_end"][0])
+        return
+    assert not bool(entering["reached"][0]) and not bool(entering["option_end"][0])
+    assert math.isclose(float(entering["r_i"][0]), -0.01, abs_tol=1e-6)
+    last = infos[2]
+    assert len(infos) == 3 and bool(last["at_target"][0]) and bool(last["reached"][0])
+    assert math.isclose(float(last["r_i"][0]), 0.2, abs_tol=1e-6)
+    # in the target's node, H_DQN may still pick it (the current-node mask exempts it)
+    mask = trainer._subgoal_mask(torch.tensor([3, 1]))
+    assert mask.tolist() == [[True, True, True, True], [True, False, True, True]]
+    assert trainer.subgoals() == [] or all(
+        g != k or k == 3 for k, g in enumerate(trainer.subgoals())
+    )
+
+
+def test_target_node_must_be_a_node(corridor) -> None:
+    world, cache = corridor
+    make_env = env_factory(cache, 4, world, step_size=0.5)
+    with pytest.raises(ValueError, match="target_node must be in"):
+        NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, target_node=4)

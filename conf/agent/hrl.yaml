@@ -19,6 +19,10 @@ timeout_ends_episode: true   # a timed-out option fails: terminal for H_DQN, end
                              # ("the episode terminates without a positive reward", Sec. 5.4.1)
 hindsight: 0                 # relabel each robot's last K low-level steps with the node entered
                              # (not in the paper; 0: off)
+target_subgoal: true         # the option towards the target's node ends at the target (the
+                             # target is a point inside a node's region; not said in the paper)
+explore_repeat: 1            # L_DQN's random actions repeat n ~ zeta(2) <= this many steps
+                             # (ez-greedy, Dabney et al. 2021; not in the paper; 1: off)
 encoding: cache              # cache: real encoder precomputed on a pose grid; live: render+encode
 cache_spacing: 0.25          # pose-grid step (x 8 compass headings); step size is 0.2
 # H_DQN: 30 place cells -> one Q-value per subgoal (14 PC-GWR nodes); trained on options (Eq. 6)

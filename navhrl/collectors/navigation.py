@@ -47,6 +47,7 @@ from navhrl.collectors.state_io import load_tree, save_tree
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.losses.ddqn import DoubleDQN
+from navhrl.modules.exploration import ExtendedEpsilonGreedy
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
@@ -141,6 +142,15 @@ class NavigationTrainer:
             terminal; -0.01 before), stored in D_L next to the real transitions without extra
             updates (more positive examples for L_DQN; after Andrychowicz et al.'s hindsight
             experience replay). Not in the paper; 0 (default): off.
+        target_node: the PC-GWR node of the target position (the stage computes it), or
+            ``None``. The target is a point (within ``target_radius``) inside that node's region,
+            so entering the node does not reach it: an option whose subgoal is the target node
+            ends at the target instead (L_DQN gets the subgoal reward there), and H_DQN may pick
+            the target node while the robot is in it (the current-node mask exempts it).
+            ``None``: every subgoal is reached by entering its node.
+        explore_repeat: the low level's (and the flat baseline's) exploration repeats a random
+            action for ``n ~ zeta(2)`` steps, ``n <= explore_repeat`` (ez-greedy,
+            :mod:`navhrl.modules.exploration`); 1 (default): plain epsilon-greedy.
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
             (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
@@ -160,6 +170,8 @@ class NavigationTrainer:
         mask_current_node: bool = True,
         timeout_ends_episode: bool = True,
         hindsight: int = 0,
+        explore_repeat: int = 1,
+        target_node: int | None = None,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -169,6 +181,10 @@ class NavigationTrainer:
         self.timeout_ends_episode = bool(timeout_ends_episode)
         self.hindsight = int(hindsight) if cfg.kind == "hrl" else 0
         self.hierarchical = cfg.kind == "hrl"
+        if target_node is not None and not 0 <= int(target_node) < int(n_nodes):
+            raise ValueError(f"target_node must be in [0, {n_nodes - 1}], got {target_node}")
+        use_target = target_node is not None and self.hierarchical
+        self.target_node = int(target_node) if use_target else None
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         self.rewards = Rewards(
             **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
@@ -203,6 +219,12 @@ class NavigationTrainer:
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
         self.tracker = OptionTracker(cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp)
+        self.explore_repeat = int(explore_repeat)
+        self.ez = (
+            ExtendedEpsilonGreedy(cfg.envs, self.n_actions, self.explore_repeat, device=self.device)
+            if self.explore_repeat > 1
+            else None
+        )
         self.episodes = 0  # finished training episodes
         self.env_steps = 0
         self.history: list[dict[str, Any]] = []
@@ -238,8 +260,24 @@ class NavigationTrainer:
         """H_DQN's input: place cells (and the mask of allowed subgoals: not the node)."""
         td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
         if self.mask_current_node:
-            td["action_mask"] = F.one_hot(node, self.n_nodes) == 0
+            td["action_mask"] = self._subgoal_mask(node)
         return td
+
+    def _subgoal_mask(self, node: torch.Tensor) -> torch.Tensor:
+        """Allowed subgoals ``[n, n_nodes]``: every node but the current one (the target's
+        node stays allowed: reaching it means reaching the target)."""
+        mask = F.one_hot(node, self.n_nodes) == 0
+        if self.target_node is not None:
+            mask[:, self.target_node] = True
+        return mask
+
+    def _reached(self, next_node: torch.Tensor, subgoal: torch.Tensor, at_target: torch.Tensor):
+        """Whether each robot's step reached its subgoal: entering the node, or for the
+        target's node (``target_node``) reaching the target."""
+        reached = next_node == subgoal
+        if self.target_node is not None:
+            reached = torch.where(subgoal == self.target_node, at_target, reached)
+        return reached
 
     def _option_limit(self, training: bool) -> int:
         if training and self.phase == 1:
@@ -261,7 +299,10 @@ class NavigationTrainer:
             query = TensorDict(place_cells=cells, subgoal=subgoal, batch_size=cells.shape[:1])
         else:
             query = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        action = self.low.act(query, explore)
+        if explore and self.ez is not None and tracker is self.tracker:
+            action = self.ez(self.low.act(query, False), self.low.epsilon)
+        else:
+            action = self.low.act(query, explore)
         td = obs.select(*_OBS_KEYS).clone(False)
         td["action"] = action
         td, next_obs = env.step_and_maybe_reset(td)
@@ -286,7 +327,7 @@ class NavigationTrainer:
             "subgoal": subgoal,
         }
         if self.hierarchical:
-            reached = next_node == tracker.subgoal
+            reached = self._reached(next_node, tracker.subgoal, nxt["at_target"].reshape(-1))
             tracker.record(r_e)
             timeout = tracker.steps >= self._option_limit(explore)
             info["goal"] = tracker.subgoal.clone()
@@ -311,8 +352,8 @@ class NavigationTrainer:
             high = tracker.end(info["option_end"], next_cells, high_terminated, high_done)
             if self.mask_current_node:
                 ended = info["option_end"]
-                high["action_mask"] = F.one_hot(high["pc_node"], self.n_nodes) == 0
-                high["next", "action_mask"] = F.one_hot(next_node[ended], self.n_nodes) == 0
+                high["action_mask"] = self._subgoal_mask(high["pc_node"])
+                high["next", "action_mask"] = self._subgoal_mask(next_node[ended])
             info["high"] = high
         return info, next_obs
 
@@ -377,6 +418,8 @@ class NavigationTrainer:
             self._ep_return[done] = 0.0
             self._ep_length[done] = 0
             self.episodes += n_done
+            if self.ez is not None:
+                self.ez.stop(done)
             self.low.anneal(n_done)
             if self.hierarchical and phase == 2:
                 self.high.anneal(n_done)
@@ -403,6 +446,8 @@ class NavigationTrainer:
             r[key] = torch.cat([value[:, None], r[key][:, :-1]], 1)
         goal = info["next_node"]
         entered = (goal != info["node"]) & ~info["collided"]
+        if self.target_node is not None:  # the target's node is reached at the target only
+            entered &= goal != self.target_node
         # step k (k steps before this one) belongs to the relabeled episode if every later step
         # started outside the goal node (the state after step j is the start of step j - 1)
         outside = r["next_node"] != goal[:, None]
@@ -573,8 +618,8 @@ class NavigationTrainer:
             return []
         q = self.high.qnet(self.node_cells)
         if self.mask_current_node:  # the prototype of node k is a state in node k
-            own = torch.eye(self.n_nodes, dtype=torch.bool, device=q.device)
-            q = q.masked_fill(own, -torch.inf)
+            nodes = torch.arange(self.n_nodes, device=q.device)
+            q = q.masked_fill(~self._subgoal_mask(nodes), -torch.inf)
         return q.argmax(-1).tolist()
 
     @torch.no_grad()
@@ -611,6 +656,7 @@ class NavigationTrainer:
             },
             "options": dict(self._options),
             "recent": dict(self._recent) if self.hindsight else None,
+            "ez": self.ez.state_dict() if self.ez is not None else None,
             "history": self.history,
             "subgoal_table": self.subgoal_table,
             "last_trajectory": self.last_trajectory,
@@ -651,6 +697,8 @@ class NavigationTrainer:
         self.next_eval, self.next_checkpoint = int(c["next_eval"]), int(c["next_checkpoint"])
         if self.hindsight and state.get("recent") is not None:
             self._recent = {k: v.to(self.device) for k, v in state["recent"].items()}
+        if self.ez is not None and state.get("ez") is not None:
+            self.ez.load_state_dict(state["ez"])
         if "options" in state:  # checkpoints before the option statistics have none
             self._options = {k: int(v) for k, v in state["options"].items()}
         self.history = [dict(r) for r in state["history"]]

@@ -24,11 +24,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 
 from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
 from navhrl.config import AgentConfig
+from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
@@ -149,6 +151,7 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
         )
 
     cells = data["pc_cells"].float()
+    target_node = _target_node(renderer, pc_net, gwr, world.layout.target)
     # input statistics over the states the agent visits: all free poses of the cache, else the
     # exploration frames
     states = cells if cache is None else cache.cells[cache.free].reshape(-1, cache.n_cells)
@@ -164,7 +167,19 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
         "centroid": regions["centroid"],
         "edges": gwr.edges,
         "cache": cache,
+        "target_node": target_node,
     }
+
+
+@torch.no_grad()
+def _target_node(renderer, encoder, gwr, target) -> int:
+    """The PC-GWR node of the target position: the most frequent best-matching node of the
+    views from the target at the 8 compass headings (the node can depend on the heading)."""
+    dev = renderer.world.device
+    heading = torch.arange(len(COMPASS_NAMES), device=dev) * (2 * math.pi / len(COMPASS_NAMES))
+    pos = torch.tensor([float(target[0]), float(target[1])], device=dev).expand(len(heading), 2)
+    nodes = gwr(encoder(renderer.render(pos, heading)))
+    return int(torch.mode(nodes.cpu()).values)
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:
@@ -213,6 +228,8 @@ def _navigate(
         mask_current_node=agent.mask_current_node,
         timeout_ends_episode=agent.timeout_ends_episode,
         hindsight=agent.hindsight,
+        explore_repeat=agent.explore_repeat,
+        target_node=setup["target_node"] if agent.target_subgoal else None,
     )
     ckpt_dir = folder / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
@@ -304,6 +321,7 @@ def _navigate(
         "encoding": agent.encoding,
         "resumed_from": None if resumed_from is None else str(resumed_from),
         "subgoals": setup["n_nodes"],
+        "target_node": setup["target_node"] + 1,  # numbered from 1 as in Tables 1 and Figure 10
         "table2": table2,
         "final_eval": history[-1] if history else None,
         "table1_episodes": [c["episode"] for c in columns],
