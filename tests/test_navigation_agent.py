@@ -472,3 +472,21 @@ def test_target_node_must_be_a_node(corridor) -> None:
     make_env = env_factory(cache, 4, world, step_size=0.5)
     with pytest.raises(ValueError, match="target_node must be in"):
         NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, target_node=4)
+
+
+def test_hindsight_with_a_target_node_relabels_reaching_the_target(corridor) -> None:
+    world, cache = corridor
+    cfg = small_agent("hrl", envs=1, eval_episodes=1)
+    make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
+    protos = cache.cells[::6, 4, 0]
+    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, hindsight=5, target_node=3)
+    obs = _place(trainer.env, (6.5, 2.0))
+    _force(trainer, 0, 1)  # east, subgoal node 1 (behind): x 7.0, 7.5 (node 3), 8.0 (target)
+    out = []
+    for _ in range(3):
+        info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
+        out.append(trainer._hindsight_transitions(info))
+    assert [t.shape[0] for t in out] == [0, 0, 3]  # entering node 3 is not reaching it
+    td = out[-1]
+    assert bool((td["subgoal"].argmax(-1) == 3).all())
+    assert td["next", "reward"].reshape(-1).tolist() == pytest.approx([0.2, -0.01, -0.01])

@@ -138,10 +138,11 @@ class NavigationTrainer:
             in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
             is not a state of the option). Default True; False: only the option ends.
         hindsight: relabel up to this many of each robot's latest low-level steps with the node
-            it has just entered as their subgoal (reached on the entering step, +0.2 and
-            terminal; -0.01 before), stored in D_L next to the real transitions without extra
-            updates (more positive examples for L_DQN; after Andrychowicz et al.'s hindsight
-            experience replay). Not in the paper; 0 (default): off.
+            it has just entered (with ``target_node``: the target's node when it reached the
+            target, not when it entered that node) as their subgoal (reached on the entering
+            step, +0.2 and terminal; -0.01 before), stored in D_L next to the real transitions
+            without extra updates (more positive examples for L_DQN; after Andrychowicz et al.'s
+            hindsight experience replay). Not in the paper; 0 (default): off.
         target_node: the PC-GWR node of the target position (the stage computes it), or
             ``None``. The target is a point (within ``target_radius``) inside that node's region,
             so entering the node does not reach it: an option whose subgoal is the target node
@@ -446,11 +447,15 @@ class NavigationTrainer:
             r[key] = torch.cat([value[:, None], r[key][:, :-1]], 1)
         goal = info["next_node"]
         entered = (goal != info["node"]) & ~info["collided"]
+        to_target = torch.zeros_like(entered)
         if self.target_node is not None:  # the target's node is reached at the target only
-            entered &= goal != self.target_node
+            to_target = info["at_target"] & ~info["collided"]
+            entered = (entered & (goal != self.target_node)) | to_target
+            goal = torch.where(to_target, self.target_node, goal)
         # step k (k steps before this one) belongs to the relabeled episode if every later step
-        # started outside the goal node (the state after step j is the start of step j - 1)
-        outside = r["next_node"] != goal[:, None]
+        # started outside the goal node (the state after step j is the start of step j - 1);
+        # the target ends the episode, so every earlier step started away from it
+        outside = (r["next_node"] != goal[:, None]) | to_target[:, None]
         outside[:, 0] = True
         seg = entered[:, None] & r["valid"] & outside.cumprod(1).bool()
         r["valid"] = r["valid"] & ~info["done"][:, None]  # episodes end: forget their steps
