@@ -34,7 +34,12 @@ class PanoramaRenderer:
         texture_seed: seed of the procedural textures.
         texels_per_unit: wall texture resolution in texels per world unit.
         floor_texels_per_unit: floor texture resolution in texels per world unit.
-        chunk: robots rendered per pass (bounds temporary memory; 64 is fastest on CPU).
+        chunk: robots ray-cast per pass (bounds the ``[segments, chunk, W]`` temporaries).
+        pixel_chunk: robots textured per pass; small enough for the per-pixel buffers to stay in
+            the CPU's L2 cache between the ~30 passes over them.
+
+    :meth:`render` reuses per-renderer buffers: one renderer must not render from two threads
+    at once.
     """
 
     def __init__(
@@ -49,6 +54,7 @@ class PanoramaRenderer:
         texels_per_unit: float = 6.4,
         floor_texels_per_unit: float = 4.0,
         chunk: int = 64,
+        pixel_chunk: int = 8,
     ) -> None:
         if not 0 < camera_height < world.wall_height:
             raise ValueError(
@@ -68,9 +74,9 @@ class PanoramaRenderer:
         self.fov_h, self.fov_v = float(fov_h), float(fov_v)
         self.texels_per_unit = float(texels_per_unit)
         self.floor_texels_per_unit = float(floor_texels_per_unit)
-        if chunk < 1:
-            raise ValueError(f"chunk must be >= 1, got {chunk}")
-        self.chunk = int(chunk)
+        if chunk < 1 or pixel_chunk < 1:
+            raise ValueError(f"chunk sizes must be >= 1, got {chunk}, {pixel_chunk}")
+        self.chunk, self.pixel_chunk = int(chunk), int(pixel_chunk)
         x0, y0, x1, y1 = world.bounds
         floor_shape = (
             math.ceil((y1 - y0) * floor_texels_per_unit),
@@ -94,104 +100,199 @@ class PanoramaRenderer:
         elev = torch.rad2deg(torch.atan(top)) / (self.fov_v / 2)
         sky_row = ((1 - elev) * sky_h).floor().clamp(0, sky_h - 1)
         sky_base = self.atlas.offsets["backdrop"] + sky_row * sky_w
-        self._sky_base = sky_base.float().to(dev)[None, :, None]  # [1, Ht, 1]
-        self._fd = (self.camera_height / (-bottom)).float().to(dev)[None, :, None]  # [1, Hb, 1]
-        # wall texture row of a hit at distance d: (wall_height - z) * tex_h / wall_height with
-        # z = camera_height + d * tan_r, i.e. row_at_zero + d * row_slope
-        tex_h = self.atlas.shapes[MATERIALS[0]][0]
-        hw = world.wall_height
-        self._row_at_zero = torch.tensor((hw - self.camera_height) * tex_h / hw, device=dev)
-        self._row_slope = (-tan_rows * tex_h / hw).float().to(dev)[None, :, None]  # [1, H, 1]
-        offsets = torch.tensor(
-            [self.atlas.offsets[m] for m in MATERIALS], dtype=torch.float32, device=dev
-        )
-        self._seg_offset = offsets[world.seg_material]  # [S]
-        v, q = world.seg_vec, world.seg_start
-        self._seg_cols = [c[:, None, None] for c in (v[:, 0], v[:, 1], q[:, 0], q[:, 1])]
-        self._wall_shape = self.atlas.shapes[MATERIALS[0]]
+        tex_h, tex_w = self._wall_shape = self.atlas.shapes[MATERIALS[0]]
         for m in MATERIALS:
             if self.atlas.shapes[m] != self._wall_shape:
                 raise ValueError("all wall and obstacle textures must share one shape")
+        # per-row tables [1, rows, 1] of the upper (sky or wall) and lower (wall or floor) half
+        self._sky_base = sky_base.float().to(dev)[None, :, None]
+        self._fd = (self.camera_height / (-bottom)).float().to(dev)[None, :, None]
+        # wall texture row of a hit at distance d: (wall_height - z) * tex_h / wall_height with
+        # z = camera_height + d * tan_r, i.e. row_at_zero + d * row_slope
+        hw = world.wall_height
+        slope = (-tan_rows * tex_h / hw).float().to(dev)[None, :, None]
+        self._slope_top, self._slope_bottom = slope[:, : self.n_top], slope[:, self.n_top :]
+        self._row_at_zero = float(torch.tensor((hw - self.camera_height) * tex_h / hw))
+        offsets = [self.atlas.offsets[m] for m in MATERIALS]
+        material_offset = torch.tensor(offsets, dtype=torch.float32, device=dev)
+        v, q = world.seg_vec, world.seg_start
+        # per segment: ex, ey, sx, sy, length, texture u offset, atlas offset of its material
+        self._seg_table = torch.stack(
+            [v[:, 0], v[:, 1], q[:, 0], q[:, 1], world.seg_length, world.seg_u_offset,
+             material_offset[world.seg_material]], 1
+        ).contiguous()  # fmt: skip
+        self._seg_cols = [c[:, None] for c in (v[:, 0], v[:, 1], q[:, 0], q[:, 1])]  # [S, 1]
+        # argmax by bit pattern: the low bits of a float32 score carry the segment index
+        self._id_bits = max(1, (world.n_segments - 1).bit_length())
+        self._seg_ids = torch.arange(world.n_segments, dtype=torch.int32, device=dev)[:, None, None]
+        self._workspace: _Workspace | None = None
 
     def cast(self, pos: torch.Tensor, heading: torch.Tensor) -> dict[str, torch.Tensor]:
         """Intersect every column's ray with every segment.
 
         Returns ``distance`` (along the ray, ``inf`` where nothing is hit), ``segment`` index,
         ``u`` (position along the segment in world units) and ``angle`` (absolute ray angle),
-        each ``[B, W]``.
+        each ``[B, W]``; column 0 is the far left.
         """
-        w = self.world
+        angle, dist, seg, u, _ = self._cast(pos, heading)
+        return {"distance": dist, "segment": seg.long(), "u": u, "angle": angle}
+
+    def _cast(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """:meth:`cast` plus the hit segments' rows of the segment table ``[B, W, 7]``."""
         angle = heading[:, None] + self.column_angles  # [B, W]
-        dx, dy = torch.cos(angle), torch.sin(angle)  # [B, W]
-        # segment-major layout [S, B, W]: long contiguous rows vectorise better than a short S
-        ex, ey, sx, sy = self._seg_cols  # [S, 1, 1] each
-        qx = sx - pos[:, 0, None]  # [S, B, 1]
-        qy = sy - pos[:, 1, None]
+        dx, dy = torch.cos(angle), torch.sin(angle)
+        best = self._nearest_segment(pos, dx, dy)
+        seg = best.bitwise_and((1 << self._id_bits) - 1)
+        hit_seg = self._seg_table.index_select(0, seg.view(-1)).view(*seg.shape, -1)
+        ex, ey, sx, sy, length = hit_seg[..., :5].unbind(-1)
         # p + t d = q0 + s e  =>  t = cross(q, e) / cross(d, e),  s = cross(q, d) / cross(d, e)
-        inv = 1.0 / (dx * ey - dy * ex)  # +-inf for parallel rays, which then never hit
-        t = (qx * ey - qy * ex) * inv
+        qx, qy = sx - pos[:, :1], sy - pos[:, 1:]
+        inv = 1.0 / (dx * ey - dy * ex)
+        dist = (qx * ey - qy * ex) * inv
         s = (qx * dy - qy * dx) * inv
-        # a miss (t <= 0, s outside [0, 1], parallel) gets a huge penalty instead of a mask:
-        # arithmetic on floats is several times faster than boolean masks on the CPU
-        # relu(-s) + relu(s - 1) = relu(|s - 1/2| - 1/2), computed in place
-        miss = (s - 0.5).abs_().sub_(0.5).clamp_(min=0).add_((1e-6 - t).clamp_(min=0))
-        t_eff = torch.nan_to_num_(miss.mul_(1e12).add_(t), nan=float("inf"), posinf=float("inf"))
-        dist, seg = t_eff.min(0)
-        dist = torch.where(dist > 1e11, torch.full_like(dist, float("inf")), dist)
-        s_hit = s.gather(0, seg[None])[0].clamp_(0, 1)
-        u = s_hit * w.seg_length[seg]
-        return {"distance": dist, "segment": seg, "u": u, "angle": angle}
+        hit = best > (1 << self._id_bits)  # a score above the smallest float32 values
+        if not bool(hit.all()):
+            dist, s = dist.masked_fill(~hit, float("inf")), s.masked_fill(~hit, 0.0)
+        return angle, dist, seg, s.clamp_(0, 1) * length, hit_seg
+
+    def _nearest_segment(
+        self, pos: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor
+    ) -> torch.Tensor:
+        """Per column ``[B, W]``: int32 bits of the best score, low bits = segment index.
+
+        The score is the inverse distance ``1 / t = cross(d, e) / cross(q, e)`` (no per-ray
+        division; negative behind the robot) minus a large penalty where the ray passes beside
+        the segment (both end points on one side: ``cross(q0, d) * cross(q1, d) > 0``). A
+        positive float32 orders like its int32 bits, so ``amax`` of the bits with the index in
+        the low bits is an argmax (~35x faster than ``max(0)`` with indices on the CPU).
+        """
+        ex, ey, sx, sy = self._seg_cols  # [S, 1]
+        qx, qy = sx - pos[:, 0], sy - pos[:, 1]  # [S, B]: segment start relative to the robot
+        t_num = qx * ey - qy * ex
+        inv_t = t_num / (t_num * t_num + 1e-12)  # 0 for robots on a segment's line (edge-on)
+        den, side, other = self._buffers().segment_buffers(len(pos))  # [S, B, W] each
+        torch.mul(dx, ey[:, :, None], out=den).addcmul_(dy, ex[:, :, None], value=-1)
+        torch.mul(dy, qx[:, :, None], out=side).addcmul_(dx, qy[:, :, None], value=-1)
+        miss = side.mul_(torch.sub(side, den, out=other)).clamp_(min=0)
+        score = den.mul_(inv_t[:, :, None]).add_(miss, alpha=-1e12)
+        bits = score.view(torch.int32).bitwise_and_(-(1 << self._id_bits))
+        return bits.bitwise_or_(self._seg_ids).amax(0)
+
+    def _columns(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Per-column texturing inputs ``[B, 7, W]`` and the robots' floor texel coordinates
+        ``[B, 2]``.
+
+        Rows: wall distance, wall texel column (flat atlas index of its texture row 0), wall
+        column minus backdrop column, wall column of the bottom texture row, floor texture offset
+        minus that, and the ray direction in floor texels (x, y).
+        """
+        angle, dist, _, u, hit_seg = self._cast(pos, heading)
+        tex_h, tex_w = self._wall_shape
+        u_tex = (u + hit_seg[..., 5]) * self.texels_per_unit
+        wall_col = hit_seg[..., 6] + torch.remainder(u_tex.floor(), tex_w)
+        sky_w = self.atlas.shapes["backdrop"][1]
+        az = torch.remainder((angle * (sky_w / (2 * math.pi))).floor(), sky_w)
+        wall_last = wall_col + (tex_h - 1) * tex_w
+        scale = self.floor_texels_per_unit
+        cols = torch.stack(
+            [dist, wall_col, wall_col - az, wall_last, self.atlas.offsets["floor"] - wall_last,
+             torch.cos(angle) * scale, torch.sin(angle) * scale], 1
+        )  # fmt: skip
+        origin = (pos - pos.new_tensor(self.world.bounds[:2])) * scale
+        return cols, origin
+
+    def _index_chunks(self, pos: torch.Tensor, heading: torch.Tensor):
+        """Yield ``(start, idx)``: the int32 texel index ``[n, H, W]`` of robots
+        ``start:start + n``, in a reused buffer that the next step overwrites."""
+        ws = self._buffers()
+        for start in range(0, len(pos), self.chunk):
+            cols, origin = self._columns(
+                pos[start : start + self.chunk], heading[start : start + self.chunk]
+            )
+            for sub in range(0, len(cols), self.pixel_chunk):
+                part = slice(sub, sub + self.pixel_chunk)
+                idx = ws.index(len(cols[part]))
+                self._fill_rows(idx, cols[part], origin[part], ws)
+                yield start + sub, idx
 
     def texel_index(self, pos: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
-        """Flat atlas index of every pixel, ``[B, H, W]`` (float32 holding exact integers).
+        """Flat atlas index of every pixel, ``[B, H, W]`` int32 (column 0 = far left, row 0 =
+        top).
 
         A pixel at row r of a column whose ray hits a wall at distance d sees height
         ``z = camera_height + d * tan(elevation_r)``: the wall where ``0 <= z <= wall_height``,
         the backdrop above, the floor below (at distance ``camera_height / -tan(elevation_r)``).
         """
-        hit = self.cast(pos, heading)
-        dist, seg, angle = hit["distance"], hit["segment"], hit["angle"]
+        out = torch.empty((len(pos), self.height, self.width), dtype=torch.int32, device=pos.device)
+        for start, idx in self._index_chunks(pos, heading):
+            out[start : start + len(idx)] = idx
+        return out
+
+    def _fill_rows(
+        self, idx: torch.Tensor, cols: torch.Tensor, origin: torch.Tensor, ws: _Workspace
+    ) -> None:
+        """Write the texel index ``[n, H, W]`` of ``n`` robots from their :meth:`_columns`.
+
+        Per pixel only float arithmetic on per-row tables ``[1, rows, 1]`` and per-column values
+        ``[n, 1, W]``, in place in the workspace: no masks, no fresh temporaries.
+        """
+        dist, wall_col, wall_minus_az, wall_last, floor_minus_wall, dir_x, dir_y = cols[
+            :, :, None
+        ].unbind(1)
+        n, nt = len(idx), self.n_top
+        self._fill_top(idx[:, :nt], dist, wall_col, wall_minus_az, ws.rows(n, nt))
+        bottom = ws.rows(n, self.height - nt, 4)
+        floor_x, floor_y = origin[:, :, None, None].unbind(1)
+        self._fill_bottom(
+            idx[:, nt:], dist, wall_last, floor_minus_wall, (dir_x, dir_y, floor_x, floor_y), bottom
+        )
+
+    def _fill_top(
+        self,
+        idx: torch.Tensor,
+        dist: torch.Tensor,
+        wall_col: torch.Tensor,
+        wall_minus_az: torch.Tensor,
+        bufs: list[torch.Tensor],
+    ) -> None:
+        """Rows above the horizon: the wall, or the backdrop where the wall row is < 0."""
+        k, sky, out = bufs
+        torch.mul(dist, self._slope_top, out=k).add_(self._row_at_zero).floor_()
+        torch.clamp(k, -1, 0, out=sky)  # -1 on the backdrop, 0 on the wall
+        k.clamp_(min=0)  # wall texture row (0 on the backdrop)
+        # wall_col + k * tex_w, plus (backdrop index - wall_col) on the backdrop
+        torch.sub(wall_minus_az, self._sky_base, out=out).mul_(sky)
+        idx.copy_(out.add_(k, alpha=self._wall_shape[1]).add_(wall_col))
+
+    def _fill_bottom(
+        self,
+        idx: torch.Tensor,
+        dist: torch.Tensor,
+        wall_last: torch.Tensor,
+        floor_minus_wall: torch.Tensor,
+        ray: tuple[torch.Tensor, ...],
+        bufs: list[torch.Tensor],
+    ) -> None:
+        """Rows below the horizon: the wall, or the floor where the wall row is >= tex_h."""
+        k, floor, fx, fy = bufs
         tex_h, tex_w = self._wall_shape
-        nt = self.n_top
-        u = (hit["u"] + self.world.seg_u_offset[seg]) * self.texels_per_unit
-        wall_col = (self._seg_offset[seg] + torch.remainder(u.floor(), tex_w))[:, None, :]
-        # wall texture row (float, unclamped): < 0 above the wall, > tex_h below it
-        row = torch.addcmul(self._row_at_zero, dist[:, None, :], self._row_slope)  # [B, H, W]
-        sky_mask = (row[:, :nt] * -1e4).clamp_(0, 1)
-        floor_mask = ((row[:, nt:] - tex_h) * 1e4).clamp_(0, 1)
-        # in place from here on: fresh multi-MB temporaries cost more than the arithmetic
-        idx = row.clamp_(0, tex_h - 1).trunc_().mul_(tex_w).add_(wall_col)
-        # backdrop above the horizon
-        sky_w = self.atlas.shapes["backdrop"][1]
-        az = torch.remainder((angle * (sky_w / (2 * math.pi))).floor(), sky_w)[:, None, :]
-        top = idx[:, :nt]
-        top.addcmul_(sky_mask, (az + self._sky_base).sub_(top))
-        # floor below the horizon
-        fh, fw = self.atlas.shapes["floor"]
-        scale = self.floor_texels_per_unit
-        x0, y0 = self.world.bounds[:2]
-        fx = (
-            torch.addcmul(
-                ((pos[:, 0] - x0) * scale)[:, None, None],
-                torch.cos(angle)[:, None, :] * scale,
-                self._fd,
-            )
-            .clamp_(0, fw - 1)
-            .trunc_()
-        )
-        fy = (
-            torch.addcmul(
-                ((pos[:, 1] - y0) * scale)[:, None, None],
-                torch.sin(angle)[:, None, :] * scale,
-                self._fd,
-            )
-            .clamp_(0, fh - 1)
-            .trunc_()
-        )
-        floor = fy.mul_(fw).add_(fx).add_(self.atlas.offsets["floor"])
-        bottom = idx[:, nt:]
-        bottom.addcmul_(floor_mask, floor.sub_(bottom))
-        return idx
+        torch.mul(dist, self._slope_bottom, out=k).add_(self._row_at_zero - (tex_h - 1))
+        torch.clamp(k.floor_(), 0, 1, out=floor)  # 1 on the floor, 0 on the wall
+        k.clamp_(max=0)  # wall texture row - (tex_h - 1), 0 on the floor
+        # floor texel of the point at distance fd(row) along the ray; wall pixels compute finite
+        # garbage here, multiplied by 0 below
+        dir_x, dir_y, x, y = ray
+        torch.mul(self._fd, dir_x, out=fx).add_(x).trunc_()
+        torch.mul(self._fd, dir_y, out=fy).add_(y).trunc_()
+        fx.add_(fy, alpha=self.atlas.shapes["floor"][1]).add_(floor_minus_wall).mul_(floor)
+        idx.copy_(fx.add_(k, alpha=tex_w).add_(wall_last))
+
+    def _buffers(self) -> _Workspace:
+        """The renderer's reusable buffers (so :meth:`render` is not re-entrant)."""
+        ws = self._workspace
+        if ws is None or (ws.chunk, ws.pixel_chunk) != (self.chunk, self.pixel_chunk):
+            self._workspace = ws = _Workspace(self)
+        return ws
 
     @torch.no_grad()
     def _packed_table(self) -> torch.Tensor | None:
@@ -227,20 +328,13 @@ class PanoramaRenderer:
         out = torch.empty(
             (len(pos), self.height, self.width, 3), dtype=torch.uint8, device=pos.device
         )
-        # chunks of robots keep the per-pixel temporaries in cache (~25% faster at B = 256)
-        packed, words = self._packed_table(), None
-        for start in range(0, len(pos), self.chunk):
-            idx = self.texel_index(
-                pos[start : start + self.chunk], heading[start : start + self.chunk]
-            )
-            flat = idx.reshape(-1).to(torch.int32)
-            frames = out[start : start + self.chunk]
+        packed, ws = self._packed_table(), self._buffers()
+        for start, idx in self._index_chunks(pos, heading):
+            frames, flat = out[start : start + len(idx)], idx.view(-1)
             if packed is None:
                 torch.index_select(self.atlas.table, 0, flat, out=frames.view(-1, 3))
                 continue
-            if words is None or words.numel() < flat.numel():
-                words = torch.empty(flat.numel(), dtype=torch.int32)
-            picked = torch.index_select(packed, 0, flat, out=words[: flat.numel()])
+            picked = torch.index_select(packed, 0, flat, out=ws.words(flat.numel()))
             rows = len(frames) * self.height
             cv2.cvtColor(
                 picked.numpy().view("uint8").reshape(rows, self.width, 4),
@@ -248,3 +342,43 @@ class PanoramaRenderer:
                 dst=frames.numpy().reshape(rows, self.width, 3),
             )
         return out
+
+
+class _Workspace:
+    """Flat buffers of a renderer, reused by every chunk of every call (views of their heads).
+
+    Fresh temporaries per operation cost more than the arithmetic on them (allocation, page
+    faults, cache misses); reused ones stay in the L2 cache between the passes of a chunk.
+    """
+
+    def __init__(self, renderer: PanoramaRenderer) -> None:
+        self.chunk, self.pixel_chunk = renderer.chunk, renderer.pixel_chunk
+        self.height, self.width = renderer.height, renderer.width
+        self.n_segments = renderer.world.n_segments
+        pixels = self.pixel_chunk * self.height * self.width
+        half = self.pixel_chunk * max(renderer.n_top, self.height - renderer.n_top) * self.width
+        f32 = {"dtype": torch.float32, "device": renderer.device}
+        self._rows = [torch.empty(half, **f32) for _ in range(4)]
+        self._segments = [
+            torch.empty(self.n_segments * self.chunk * self.width, **f32) for _ in range(3)
+        ]
+        self._index = torch.empty(pixels, dtype=torch.int32, device=renderer.device)
+        self._words = torch.empty(pixels, dtype=torch.int32, device=renderer.device)
+
+    def rows(self, batch: int, rows: int, count: int = 3) -> list[torch.Tensor]:
+        """``count`` float32 buffers ``[batch, rows, W]``."""
+        n = batch * rows * self.width
+        return [b[:n].view(batch, rows, self.width) for b in self._rows[:count]]
+
+    def segment_buffers(self, batch: int) -> list[torch.Tensor]:
+        """Three float32 buffers ``[S, batch, W]``."""
+        n = self.n_segments * batch * self.width
+        return [b[:n].view(self.n_segments, batch, self.width) for b in self._segments]
+
+    def index(self, batch: int) -> torch.Tensor:
+        """The int32 texel-index buffer ``[batch, H, W]``."""
+        return self._index[: batch * self.height * self.width].view(-1, self.height, self.width)
+
+    def words(self, n: int) -> torch.Tensor:
+        """The int32 gather buffer, first ``n`` elements."""
+        return self._words[:n]
