@@ -13,6 +13,8 @@ row 0 is the top. Turning left by k degrees therefore shifts the image k columns
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import cv2
 import torch
@@ -54,7 +56,7 @@ class PanoramaRenderer:
         texels_per_unit: float = 6.4,
         floor_texels_per_unit: float = 4.0,
         chunk: int = 64,
-        pixel_chunk: int = 8,
+        pixel_chunk: int = 16,
     ) -> None:
         if not 0 < camera_height < world.wall_height:
             raise ValueError(
@@ -116,15 +118,16 @@ class PanoramaRenderer:
         offsets = [self.atlas.offsets[m] for m in MATERIALS]
         material_offset = torch.tensor(offsets, dtype=torch.float32, device=dev)
         v, q = world.seg_vec, world.seg_start
-        # per segment: ex, ey, sx, sy, length, texture u offset, atlas offset of its material
+        # per segment [7, S]: ex, ey, sx, sy, length, texture u offset, atlas offset of material
         self._seg_table = torch.stack(
             [v[:, 0], v[:, 1], q[:, 0], q[:, 1], world.seg_length, world.seg_u_offset,
-             material_offset[world.seg_material]], 1
-        ).contiguous()  # fmt: skip
+             material_offset[world.seg_material]]
+        )  # fmt: skip
         self._seg_cols = [c[:, None] for c in (v[:, 0], v[:, 1], q[:, 0], q[:, 1])]  # [S, 1]
         # argmax by bit pattern: the low bits of a float32 score carry the segment index
         self._id_bits = max(1, (world.n_segments - 1).bit_length())
         self._seg_ids = torch.arange(world.n_segments, dtype=torch.int32, device=dev)[:, None, None]
+        self._floor_origin = torch.tensor(world.bounds[:2], dtype=torch.float32, device=dev)
         self._workspace: _Workspace | None = None
 
     def cast(self, pos: torch.Tensor, heading: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -134,17 +137,18 @@ class PanoramaRenderer:
         ``u`` (position along the segment in world units) and ``angle`` (absolute ray angle),
         each ``[B, W]``; column 0 is the far left.
         """
-        angle, dist, seg, u, _ = self._cast(pos, heading)
+        angle, _, dist, seg, u, _ = self._cast(pos, heading)
         return {"distance": dist, "segment": seg.long(), "u": u, "angle": angle}
 
     def _cast(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """:meth:`cast` plus the hit segments' rows of the segment table ``[B, W, 7]``."""
+        """Angle, direction ``[2, B, W]``, distance, segment, u and the hit segments' columns of
+        the segment table ``[7, B, W]``."""
         angle = heading[:, None] + self.column_angles  # [B, W]
         dx, dy = torch.cos(angle), torch.sin(angle)
         best = self._nearest_segment(pos, dx, dy)
         seg = best.bitwise_and((1 << self._id_bits) - 1)
-        hit_seg = self._seg_table.index_select(0, seg.view(-1)).view(*seg.shape, -1)
-        ex, ey, sx, sy, length = hit_seg[..., :5].unbind(-1)
+        hit_seg = self._seg_table.index_select(1, seg.view(-1)).view(-1, *seg.shape)
+        ex, ey, sx, sy, length = hit_seg[:5]
         # p + t d = q0 + s e  =>  t = cross(q, e) / cross(d, e),  s = cross(q, d) / cross(d, e)
         qx, qy = sx - pos[:, :1], sy - pos[:, 1:]
         inv = 1.0 / (dx * ey - dy * ex)
@@ -153,7 +157,7 @@ class PanoramaRenderer:
         hit = best > (1 << self._id_bits)  # a score above the smallest float32 values
         if not bool(hit.all()):
             dist, s = dist.masked_fill(~hit, float("inf")), s.masked_fill(~hit, 0.0)
-        return angle, dist, seg, s.clamp_(0, 1) * length, hit_seg
+        return angle, (dx, dy), dist, seg, s.clamp_(0, 1) * length, hit_seg
 
     def _nearest_segment(
         self, pos: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor
@@ -186,19 +190,19 @@ class PanoramaRenderer:
         column minus backdrop column, wall column of the bottom texture row, floor texture offset
         minus that, and the ray direction in floor texels (x, y).
         """
-        angle, dist, _, u, hit_seg = self._cast(pos, heading)
+        angle, (dx, dy), dist, _, u, hit_seg = self._cast(pos, heading)
         tex_h, tex_w = self._wall_shape
-        u_tex = (u + hit_seg[..., 5]) * self.texels_per_unit
-        wall_col = hit_seg[..., 6] + torch.remainder(u_tex.floor(), tex_w)
+        u_tex = (u + hit_seg[5]) * self.texels_per_unit
+        wall_col = hit_seg[6] + _modulo(u_tex.floor_(), tex_w)
         sky_w = self.atlas.shapes["backdrop"][1]
-        az = torch.remainder((angle * (sky_w / (2 * math.pi))).floor(), sky_w)
+        az = _modulo((angle * (sky_w / (2 * math.pi))).floor_(), sky_w)
         wall_last = wall_col + (tex_h - 1) * tex_w
         scale = self.floor_texels_per_unit
         cols = torch.stack(
             [dist, wall_col, wall_col - az, wall_last, self.atlas.offsets["floor"] - wall_last,
-             torch.cos(angle) * scale, torch.sin(angle) * scale], 1
+             dx * scale, dy * scale], 1
         )  # fmt: skip
-        origin = (pos - pos.new_tensor(self.world.bounds[:2])) * scale
+        origin = (pos - self._floor_origin) * scale
         return cols, origin
 
     def _index_chunks(self, pos: torch.Tensor, heading: torch.Tensor):
@@ -344,6 +348,11 @@ class PanoramaRenderer:
         return out
 
 
+def _modulo(x: torch.Tensor, n: int) -> torch.Tensor:
+    """``x mod n`` in ``[0, n)`` for integer-valued floats (2x faster than torch.remainder)."""
+    return torch.sub(x, torch.div(x, n, rounding_mode="floor"), alpha=n)
+
+
 class _Workspace:
     """Flat buffers of a renderer, reused by every chunk of every call (views of their heads).
 
@@ -364,21 +373,33 @@ class _Workspace:
         ]
         self._index = torch.empty(pixels, dtype=torch.int32, device=renderer.device)
         self._words = torch.empty(pixels, dtype=torch.int32, device=renderer.device)
+        self._views: dict[tuple, Any] = {}
 
     def rows(self, batch: int, rows: int, count: int = 3) -> list[torch.Tensor]:
         """``count`` float32 buffers ``[batch, rows, W]``."""
-        n = batch * rows * self.width
-        return [b[:n].view(batch, rows, self.width) for b in self._rows[:count]]
+        return self._cached(("rows", batch, rows, count), lambda: [
+            b[: batch * rows * self.width].view(batch, rows, self.width)
+            for b in self._rows[:count]
+        ])  # fmt: skip
 
     def segment_buffers(self, batch: int) -> list[torch.Tensor]:
         """Three float32 buffers ``[S, batch, W]``."""
-        n = self.n_segments * batch * self.width
-        return [b[:n].view(self.n_segments, batch, self.width) for b in self._segments]
+        shape = (self.n_segments, batch, self.width)
+        return self._cached(
+            ("segments", batch), lambda: [b[: math.prod(shape)].view(shape) for b in self._segments]
+        )
 
     def index(self, batch: int) -> torch.Tensor:
         """The int32 texel-index buffer ``[batch, H, W]``."""
-        return self._index[: batch * self.height * self.width].view(-1, self.height, self.width)
+        shape = (batch, self.height, self.width)
+        return self._cached(("index", batch), lambda: self._index[: math.prod(shape)].view(shape))
 
     def words(self, n: int) -> torch.Tensor:
         """The int32 gather buffer, first ``n`` elements."""
-        return self._words[:n]
+        return self._cached(("words", n), lambda: self._words[:n])
+
+    def _cached(self, key: tuple, make: Callable[[], Any]) -> Any:
+        """Views by shape, made once: slicing and viewing cost ~1 us per tensor and call."""
+        if key not in self._views:
+            self._views[key] = make()
+        return self._views[key]
