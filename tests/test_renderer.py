@@ -155,10 +155,45 @@ def test_pose_outside_the_arena_is_rejected(flat_boxes) -> None:
 def test_packed_cpu_gather_equals_the_plain_texel_gather() -> None:
     """The CPU fast path (int32-packed atlas + OpenCV unpacking) gives exactly the texels of the
     plain per-pixel gather, for a batch spanning several chunks."""
-    renderer = PanoramaRenderer(World(), chunk=3)
+    renderer = PanoramaRenderer(World(), chunk=3, pixel_chunk=2)
     gen = torch.Generator().manual_seed(1)
     pos = renderer.world.sample_free(7, 1.0, gen)
     heading = torch.rand(7, generator=gen) * 2 * math.pi
-    idx = renderer.texel_index(pos, heading).reshape(-1).to(torch.int32)
+    idx = renderer.texel_index(pos, heading).reshape(-1)
     expected = torch.index_select(renderer.atlas.table, 0, idx).reshape(7, H, W, 3)
     assert torch.equal(renderer.render(pos, heading), expected)
+
+
+@pytest.mark.parametrize("y", [14.0, 24.0])
+def test_robot_on_the_line_of_a_box_face(y) -> None:
+    """On the line of box A's bottom / top face (edge-on, x 18..26), the rays 0.5 deg towards the
+    box hit its west face at distance 8 / cos(0.5 deg); the others pass it."""
+    r = PanoramaRenderer(World("two_boxes"))
+    dist = r.cast(torch.tensor([[10.0, y]]), torch.zeros(1))["distance"][0]
+    towards, away = (CENTER - 1, CENTER) if y == 14.0 else (CENTER, CENTER - 1)
+    assert dist[towards] == pytest.approx(8.0 / math.cos(math.radians(0.5)), abs=1e-4)
+    assert dist[away] > 20.0
+
+
+def test_chunk_sizes_do_not_change_frames() -> None:
+    """Ray-casting and texturing chunks (and the reused buffers of uneven last chunks) give the
+    same frames as one pass, and the same frames again on a second call."""
+    world = World("two_boxes")
+    gen = torch.Generator().manual_seed(2)
+    pos = world.sample_free(13, 1.0, gen)
+    heading = torch.rand(13, generator=gen) * 2 * math.pi
+    whole = PanoramaRenderer(world, chunk=64, pixel_chunk=64).render(pos, heading)
+    chunked = PanoramaRenderer(world, chunk=5, pixel_chunk=2)
+    first = chunked.render(pos, heading)
+    chunked.render(pos[:3], heading[:3])  # other chunk shapes in between
+    assert torch.equal(first, whole)
+    assert torch.equal(chunked.render(pos, heading), whole)
+
+
+def test_texel_index_is_inside_the_atlas() -> None:
+    for name in ("rectangle", "two_boxes", "l_room", "t_maze"):
+        r = PanoramaRenderer(World(name))
+        pos = r.world.sample_free(32, 0.5, torch.Generator().manual_seed(3))
+        idx = r.texel_index(pos, torch.linspace(-3, 3, 32))
+        assert idx.dtype == torch.int32
+        assert int(idx.min()) >= 0 and int(idx.max()) < len(r.atlas.table)
