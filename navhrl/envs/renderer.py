@@ -108,13 +108,16 @@ class PanoramaRenderer:
                 raise ValueError("all wall and obstacle textures must share one shape")
         # per-row tables [1, rows, 1] of the upper (sky or wall) and lower (wall or floor) half
         self._sky_base = sky_base.float().to(dev)[None, :, None]
-        self._fd = (self.camera_height / (-bottom)).float().to(dev)[None, :, None]
+        floor_dist = (self.camera_height / (-bottom)).float().to(dev)
         # wall texture row of a hit at distance d: (wall_height - z) * tex_h / wall_height with
         # z = camera_height + d * tan_r, i.e. row_at_zero + d * row_slope
         hw = world.wall_height
-        slope = (-tan_rows * tex_h / hw).float().to(dev)[None, :, None]
-        self._slope_top, self._slope_bottom = slope[:, : self.n_top], slope[:, self.n_top :]
+        slope = (-tan_rows * tex_h / hw).float().to(dev)
         self._row_at_zero = float(torch.tensor((hw - self.camera_height) * tex_h / hw))
+        # [rows, 2] tables of 1 and the per-row factor: wall row and floor texel coordinates are
+        # table @ [offset; per-column value] (see _affine_rows)
+        self._wall_rows = torch.stack([torch.ones_like(slope), slope], 1)  # [H, 2]
+        self._floor_rows = torch.stack([torch.ones_like(floor_dist), floor_dist], 1)  # [Hb, 2]
         offsets = [self.atlas.offsets[m] for m in MATERIALS]
         material_offset = torch.tensor(offsets, dtype=torch.float32, device=dev)
         v, q = world.seg_vec, world.seg_start
@@ -183,12 +186,13 @@ class PanoramaRenderer:
         return bits.bitwise_or_(self._seg_ids).amax(0)
 
     def _columns(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Per-column texturing inputs ``[B, 7, W]`` and the robots' floor texel coordinates
-        ``[B, 2]``.
+        """Per-column texturing inputs of a chunk of robots.
 
-        Rows: wall distance, wall texel column (flat atlas index of its texture row 0), wall
-        column minus backdrop column, wall column of the bottom texture row, floor texture offset
-        minus that, and the ray direction in floor texels (x, y).
+        Returns ``cols [B, 3, W]``: wall texel column (flat atlas index of its texture row 0),
+        wall column minus backdrop column, floor texture offset minus the wall column of the
+        bottom texture row; ``wall [B, 2, W]``: row at zero distance, wall distance; ``floor
+        [B, 2, 2W]``: the robot's floor texel coordinates x | y and the ray direction in floor
+        texels x | y (the right-hand sides of :meth:`_affine_rows`).
         """
         angle, (dx, dy), dist, _, u, hit_seg = self._cast(pos, heading)
         tex_h, tex_w = self._wall_shape
@@ -198,25 +202,24 @@ class PanoramaRenderer:
         az = _modulo((angle * (sky_w / (2 * math.pi))).floor_(), sky_w)
         wall_last = wall_col + (tex_h - 1) * tex_w
         scale = self.floor_texels_per_unit
-        cols = torch.stack(
-            [dist, wall_col, wall_col - az, wall_last, self.atlas.offsets["floor"] - wall_last,
-             dx * scale, dy * scale], 1
-        )  # fmt: skip
-        origin = (pos - self._floor_origin) * scale
-        return cols, origin
+        cols = torch.stack([wall_col, wall_col - az, self.atlas.offsets["floor"] - wall_last], 1)
+        wall = torch.stack([torch.full_like(dist, self._row_at_zero), dist], 1)
+        origin = ((pos - self._floor_origin) * scale)[:, :, None].expand(-1, -1, self.width)
+        floor = torch.stack([origin.flatten(1), torch.cat([dx, dy], 1) * scale], 1)
+        return cols, wall, floor
 
     def _index_chunks(self, pos: torch.Tensor, heading: torch.Tensor):
         """Yield ``(start, idx)``: the int32 texel index ``[n, H, W]`` of robots
         ``start:start + n``, in a reused buffer that the next step overwrites."""
         ws = self._buffers()
         for start in range(0, len(pos), self.chunk):
-            cols, origin = self._columns(
+            cols = self._columns(
                 pos[start : start + self.chunk], heading[start : start + self.chunk]
             )
-            for sub in range(0, len(cols), self.pixel_chunk):
+            for sub in range(0, len(cols[0]), self.pixel_chunk):
                 part = slice(sub, sub + self.pixel_chunk)
-                idx = ws.index(len(cols[part]))
-                self._fill_rows(idx, cols[part], origin[part], ws)
+                idx = ws.index(len(cols[0][part]))
+                self._fill_rows(idx, *(c[part] for c in cols), ws=ws)
                 yield start + sub, idx
 
     def texel_index(self, pos: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
@@ -233,35 +236,46 @@ class PanoramaRenderer:
         return out
 
     def _fill_rows(
-        self, idx: torch.Tensor, cols: torch.Tensor, origin: torch.Tensor, ws: _Workspace
+        self,
+        idx: torch.Tensor,
+        cols: torch.Tensor,
+        wall: torch.Tensor,
+        floor: torch.Tensor,
+        ws: _Workspace,
     ) -> None:
         """Write the texel index ``[n, H, W]`` of ``n`` robots from their :meth:`_columns`.
 
-        Per pixel only float arithmetic on per-row tables ``[1, rows, 1]`` and per-column values
-        ``[n, 1, W]``, in place in the workspace: no masks, no fresh temporaries.
+        Per pixel only float arithmetic on per-row tables and per-column values, in place in the
+        workspace: no masks, no fresh temporaries.
         """
-        dist, wall_col, wall_minus_az, wall_last, floor_minus_wall, dir_x, dir_y = cols[
-            :, :, None
-        ].unbind(1)
-        n, nt = len(idx), self.n_top
-        self._fill_top(idx[:, :nt], dist, wall_col, wall_minus_az, ws.rows(n, nt))
-        bottom = ws.rows(n, self.height - nt, 4)
-        floor_x, floor_y = origin[:, :, None, None].unbind(1)
+        n, nt, w = len(idx), self.n_top, self.width
+        k, f, a, b = ws.rows(n)  # [n, H, W], [n, H - nt, 2W], 2 x [n, max(nt, H - nt), W]
+        # wall texture row (float, unclamped): < 0 above the wall, >= tex_h below it
+        _affine_rows(self._wall_rows, wall, k).floor_()
+        # floor texel coordinates x | y of the point at distance fd(row) along the ray
+        _affine_rows(self._floor_rows, floor, f).trunc_()
+        wall_col, wall_minus_az, floor_minus_wall = cols[:, :, None].unbind(1)  # [n, 1, W] each
+        self._fill_top(idx[:, :nt], k[:, :nt], wall_col, wall_minus_az, a[:, :nt], b[:, :nt])
         self._fill_bottom(
-            idx[:, nt:], dist, wall_last, floor_minus_wall, (dir_x, dir_y, floor_x, floor_y), bottom
+            idx[:, nt:],
+            k[:, nt:],
+            wall_col,
+            floor_minus_wall,
+            f[..., :w],
+            f[..., w:],
+            a[:, : self.height - nt],
         )
 
     def _fill_top(
         self,
         idx: torch.Tensor,
-        dist: torch.Tensor,
+        k: torch.Tensor,
         wall_col: torch.Tensor,
         wall_minus_az: torch.Tensor,
-        bufs: list[torch.Tensor],
+        sky: torch.Tensor,
+        out: torch.Tensor,
     ) -> None:
-        """Rows above the horizon: the wall, or the backdrop where the wall row is < 0."""
-        k, sky, out = bufs
-        torch.mul(dist, self._slope_top, out=k).add_(self._row_at_zero).floor_()
+        """Rows above the horizon: the wall, or the backdrop where the wall row ``k`` is < 0."""
         torch.clamp(k, -1, 0, out=sky)  # -1 on the backdrop, 0 on the wall
         k.clamp_(min=0)  # wall texture row (0 on the backdrop)
         # wall_col + k * tex_w, plus (backdrop index - wall_col) on the backdrop
@@ -271,25 +285,24 @@ class PanoramaRenderer:
     def _fill_bottom(
         self,
         idx: torch.Tensor,
-        dist: torch.Tensor,
-        wall_last: torch.Tensor,
+        k: torch.Tensor,
+        wall_col: torch.Tensor,
         floor_minus_wall: torch.Tensor,
-        ray: tuple[torch.Tensor, ...],
-        bufs: list[torch.Tensor],
+        fx: torch.Tensor,
+        fy: torch.Tensor,
+        floor: torch.Tensor,
     ) -> None:
-        """Rows below the horizon: the wall, or the floor where the wall row is >= tex_h."""
-        k, floor, fx, fy = bufs
+        """Rows below the horizon: the wall, or the floor where the wall row ``k`` is >= tex_h.
+
+        ``fx``, ``fy``: the floor texel coordinates; wall pixels hold finite garbage there,
+        multiplied by 0.
+        """
         tex_h, tex_w = self._wall_shape
-        torch.mul(dist, self._slope_bottom, out=k).add_(self._row_at_zero - (tex_h - 1))
-        torch.clamp(k.floor_(), 0, 1, out=floor)  # 1 on the floor, 0 on the wall
-        k.clamp_(max=0)  # wall texture row - (tex_h - 1), 0 on the floor
-        # floor texel of the point at distance fd(row) along the ray; wall pixels compute finite
-        # garbage here, multiplied by 0 below
-        dir_x, dir_y, x, y = ray
-        torch.mul(self._fd, dir_x, out=fx).add_(x).trunc_()
-        torch.mul(self._fd, dir_y, out=fy).add_(y).trunc_()
+        last = tex_h - 1
+        torch.clamp(k, last, tex_h, out=floor).sub_(last)  # 1 on the floor, 0 on the wall
+        k.clamp_(max=last)  # wall texture row (the last one on the floor)
         fx.add_(fy, alpha=self.atlas.shapes["floor"][1]).add_(floor_minus_wall).mul_(floor)
-        idx.copy_(fx.add_(k, alpha=tex_w).add_(wall_last))
+        idx.copy_(fx.add_(k, alpha=tex_w).add_(wall_col))
 
     def _buffers(self) -> _Workspace:
         """The renderer's reusable buffers (so :meth:`render` is not re-entrant)."""
@@ -348,6 +361,22 @@ class PanoramaRenderer:
         return out
 
 
+def _affine_rows(table: torch.Tensor, rhs: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """``out[b, r, j] = rhs[b, 0, j] + table[r, 1] * rhs[b, 1, j]`` with ``table[:, 0] = 1``.
+
+    A matrix product ``table [R, 2] @ rhs [B, 2, J]`` accumulates with fused multiply-adds in
+    this order: the one rounding of ``torch.addcmul(offset, value, factor)`` that the renderer
+    used before, bit for bit, and 3x faster than that broadcasting addcmul (a scalar loop). With
+    reduced-precision float32 matrix products enabled (TF32, bf16) it falls back to addcmul.
+    """
+    exact = torch.get_float32_matmul_precision() == "highest" and not (
+        out.is_cuda and torch.backends.cuda.matmul.allow_tf32
+    )
+    if exact:
+        return torch.matmul(table, rhs, out=out)
+    return torch.addcmul(rhs[:, :1], rhs[:, 1:], table[None, :, 1:], out=out)
+
+
 def _modulo(x: torch.Tensor, n: int) -> torch.Tensor:
     """``x mod n`` in ``[0, n)`` for integer-valued floats (2x faster than torch.remainder)."""
     return torch.sub(x, torch.div(x, n, rounding_mode="floor"), alpha=n)
@@ -365,9 +394,9 @@ class _Workspace:
         self.height, self.width = renderer.height, renderer.width
         self.n_segments = renderer.world.n_segments
         pixels = self.pixel_chunk * self.height * self.width
-        half = self.pixel_chunk * max(renderer.n_top, self.height - renderer.n_top) * self.width
+        self.n_top = renderer.n_top
         f32 = {"dtype": torch.float32, "device": renderer.device}
-        self._rows = [torch.empty(half, **f32) for _ in range(4)]
+        self._rows = [torch.empty(pixels, **f32) for _ in range(4)]
         self._segments = [
             torch.empty(self.n_segments * self.chunk * self.width, **f32) for _ in range(3)
         ]
@@ -375,16 +404,22 @@ class _Workspace:
         self._words = torch.empty(pixels, dtype=torch.int32, device=renderer.device)
         self._views: dict[tuple, Any] = {}
 
-    def rows(self, batch: int, rows: int, count: int = 3) -> list[torch.Tensor]:
-        """``count`` float32 buffers ``[batch, rows, W]``."""
-        return self._cached(("rows", batch, rows, count), lambda: [
-            b[: batch * rows * self.width].view(batch, rows, self.width)
-            for b in self._rows[:count]
+    def rows(self, batch: int) -> list[torch.Tensor]:
+        """Float32 buffers ``[batch, H, W]``, ``[batch, H - n_top, 2 W]`` and two ``[batch,
+        max(n_top, H - n_top), W]``."""
+        h, w, nb = self.height, self.width, self.height - self.n_top
+        half = max(self.n_top, nb)
+        shapes = [(batch, h, w), (batch, nb, 2 * w), (batch, half, w), (batch, half, w)]
+        return self._cached(("rows", batch), lambda: [
+            b[: math.prod(shape)].view(shape) for b, shape in zip(self._rows, shapes, strict=True)
         ])  # fmt: skip
 
     def segment_buffers(self, batch: int) -> list[torch.Tensor]:
-        """Three float32 buffers ``[S, batch, W]``."""
+        """Three float32 buffers ``[S, batch, W]`` (fresh ones for more than ``chunk`` robots,
+        from a direct :meth:`PanoramaRenderer.cast` call)."""
         shape = (self.n_segments, batch, self.width)
+        if batch > self.chunk:
+            return [torch.empty(shape, dtype=b.dtype, device=b.device) for b in self._segments]
         return self._cached(
             ("segments", batch), lambda: [b[: math.prod(shape)].view(shape) for b in self._segments]
         )
