@@ -13,7 +13,7 @@ row 0 is the top. Turning left by k degrees therefore shifts the image k columns
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import cv2
@@ -106,7 +106,7 @@ class PanoramaRenderer:
         for m in MATERIALS:
             if self.atlas.shapes[m] != self._wall_shape:
                 raise ValueError("all wall and obstacle textures must share one shape")
-        # per-row tables [1, rows, 1] of the upper (sky or wall) and lower (wall or floor) half
+        # backdrop index of each sky row without the azimuth column, [1, n_top, 1]
         self._sky_base = sky_base.float().to(dev)[None, :, None]
         floor_dist = (self.camera_height / (-bottom)).float().to(dev)
         # wall texture row of a hit at distance d: (wall_height - z) * tex_h / wall_height with
@@ -144,8 +144,8 @@ class PanoramaRenderer:
         return {"distance": dist, "segment": seg.long(), "u": u, "angle": angle}
 
     def _cast(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Angle, direction ``[2, B, W]``, distance, segment, u and the hit segments' columns of
-        the segment table ``[7, B, W]``."""
+        """Per column ``[B, W]``: angle, direction ``(dx, dy)``, distance, segment (int32), u,
+        and the hit segments' columns of the segment table, ``[7, B, W]``."""
         angle = heading[:, None] + self.column_angles  # [B, W]
         dx, dy = torch.cos(angle), torch.sin(angle)
         best = self._nearest_segment(pos, dx, dy)
@@ -208,7 +208,9 @@ class PanoramaRenderer:
         floor = torch.stack([origin.flatten(1), torch.cat([dx, dy], 1) * scale], 1)
         return cols, wall, floor
 
-    def _index_chunks(self, pos: torch.Tensor, heading: torch.Tensor):
+    def _index_chunks(
+        self, pos: torch.Tensor, heading: torch.Tensor
+    ) -> Iterator[tuple[int, torch.Tensor]]:
         """Yield ``(start, idx)``: the int32 texel index ``[n, H, W]`` of robots
         ``start:start + n``, in a reused buffer that the next step overwrites."""
         ws = self._buffers()
