@@ -38,7 +38,8 @@ class PanoramaRenderer:
         floor_texels_per_unit: floor texture resolution in texels per world unit.
         chunk: robots ray-cast per pass (bounds the ``[segments, chunk, W]`` temporaries).
         pixel_chunk: robots textured per pass; small enough for the per-pixel buffers to stay in
-            the CPU's L2 cache between the ~30 passes over them.
+            the CPU's L2 cache between the ~30 passes over them. Default: 16 per torch thread
+            (each core works on its share of every pass).
 
     :meth:`render` reuses per-renderer buffers: one renderer must not render from two threads
     at once.
@@ -56,7 +57,7 @@ class PanoramaRenderer:
         texels_per_unit: float = 6.4,
         floor_texels_per_unit: float = 4.0,
         chunk: int = 64,
-        pixel_chunk: int = 16,
+        pixel_chunk: int | None = None,
     ) -> None:
         if not 0 < camera_height < world.wall_height:
             raise ValueError(
@@ -76,9 +77,9 @@ class PanoramaRenderer:
         self.fov_h, self.fov_v = float(fov_h), float(fov_v)
         self.texels_per_unit = float(texels_per_unit)
         self.floor_texels_per_unit = float(floor_texels_per_unit)
-        if chunk < 1 or pixel_chunk < 1:
+        if chunk < 1 or (pixel_chunk is not None and pixel_chunk < 1):
             raise ValueError(f"chunk sizes must be >= 1, got {chunk}, {pixel_chunk}")
-        self.chunk, self.pixel_chunk = int(chunk), int(pixel_chunk)
+        self.chunk, self.pixel_chunk = int(chunk), pixel_chunk
         x0, y0, x1, y1 = world.bounds
         floor_shape = (
             math.ceil((y1 - y0) * floor_texels_per_unit),
@@ -218,8 +219,8 @@ class PanoramaRenderer:
             cols = self._columns(
                 pos[start : start + self.chunk], heading[start : start + self.chunk]
             )
-            for sub in range(0, len(cols[0]), self.pixel_chunk):
-                part = slice(sub, sub + self.pixel_chunk)
+            for sub in range(0, len(cols[0]), ws.pixel_chunk):
+                part = slice(sub, sub + ws.pixel_chunk)
                 idx = ws.index(len(cols[0][part]))
                 self._fill_rows(idx, *(c[part] for c in cols), ws=ws)
                 yield start + sub, idx
@@ -309,8 +310,9 @@ class PanoramaRenderer:
     def _buffers(self) -> _Workspace:
         """The renderer's reusable buffers (so :meth:`render` is not re-entrant)."""
         ws = self._workspace
-        if ws is None or (ws.chunk, ws.pixel_chunk) != (self.chunk, self.pixel_chunk):
-            self._workspace = ws = _Workspace(self)
+        pixel_chunk = self.pixel_chunk or 16 * torch.get_num_threads()
+        if ws is None or (ws.chunk, ws.pixel_chunk) != (self.chunk, pixel_chunk):
+            self._workspace = ws = _Workspace(self, pixel_chunk)
         return ws
 
     @torch.no_grad()
@@ -391,8 +393,8 @@ class _Workspace:
     faults, cache misses); reused ones stay in the L2 cache between the passes of a chunk.
     """
 
-    def __init__(self, renderer: PanoramaRenderer) -> None:
-        self.chunk, self.pixel_chunk = renderer.chunk, renderer.pixel_chunk
+    def __init__(self, renderer: PanoramaRenderer, pixel_chunk: int) -> None:
+        self.chunk, self.pixel_chunk = renderer.chunk, pixel_chunk
         self.height, self.width = renderer.height, renderer.width
         self.n_segments = renderer.world.n_segments
         pixels = self.pixel_chunk * self.height * self.width
