@@ -179,6 +179,15 @@ def test_seeded_and_chunking_invariant(frames: torch.Tensor) -> None:
     torch.testing.assert_close(many(frames), one(frames), atol=2e-3, rtol=1e-3)
 
 
+def test_cached_layer_outputs_equal_recomputing_them(frames: torch.Tensor) -> None:
+    """Training on kept layer outputs (the default) equals rerunning the layers below."""
+    seqs = [frames[:120], frames[120:200]]
+    cached = HierarchicalSFA(**SMALL).fit(seqs)
+    rerun = HierarchicalSFA(**{**SMALL, "cache_outputs": False}).fit(seqs)
+    assert cached.cache_outputs and not rerun.cache_outputs
+    assert torch.equal(cached(frames), rerun(frames))
+
+
 def test_fit_on_list_of_sequences(frames: torch.Tensor) -> None:
     model = HierarchicalSFA(**{**SMALL, "use_ica": False}).fit([frames[:150], frames[150:]])
     assert model(frames[:4].float() / 255).shape == (4, 4)

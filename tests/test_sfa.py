@@ -8,6 +8,7 @@ import warnings
 import pytest
 import torch
 
+import navhrl.modules.sfa as sfa_module
 from navhrl.modules import SFA, QuadraticExpansion
 
 F64 = torch.float64
@@ -95,6 +96,29 @@ def test_chunked_partial_fit_equals_fit() -> None:
     torch.testing.assert_close(chunked.weight, full.weight, atol=1e-8, rtol=1e-8)
     torch.testing.assert_close(chunked.delta, full.delta, atol=1e-12, rtol=1e-8)
     torch.testing.assert_close(chunked.mean, full.mean, atol=1e-10, rtol=0)
+
+
+def test_blocked_gram_and_time_slices_match_the_plain_statistics(monkeypatch) -> None:
+    """The upper-triangle block products and the cache-sized time slices (both speed-ups)
+    give the statistics of one plain ``x.T @ x`` over the whole sequence."""
+    gen = torch.Generator().manual_seed(7)
+    x = torch.randn(300, 37, generator=gen, dtype=F64)
+    acc = torch.zeros(37, 37, dtype=F64)
+    sfa_module.add_gram(acc, x, block=8)  # 5 column blocks
+    torch.testing.assert_close(sfa_module.symmetric_from_upper(acc), x.T @ x, rtol=1e-12, atol=0)
+    walk = _random_walk(240, 6, seed=8).reshape(80, 3, 6)  # [T, S=3, D]
+    plain = SFA(3).fit(walk)
+    monkeypatch.setattr(sfa_module, "GRAM_BLOCK", 2)
+    monkeypatch.setattr(sfa_module, "PIECE_BYTES", 8 * 3 * 6 * 7)  # slices of 7 time steps
+    monkeypatch.setattr(sfa_module, "PIECE_MIN_ROWS", 1)
+    sliced = SFA(3).fit(walk.float())
+    torch.testing.assert_close(sliced.delta, plain.delta, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(sliced.mean, plain.mean, atol=1e-6, rtol=0)
+    streamed = SFA(3)
+    for chunk in walk.split(11):
+        streamed.partial_fit(chunk)
+    torch.testing.assert_close(streamed.finalize().delta, plain.delta, atol=1e-12, rtol=1e-9)
+    torch.testing.assert_close(streamed.weight, plain.weight, atol=1e-9, rtol=1e-8)
 
 
 def test_parallel_sequences_equal_a_list_of_sequences() -> None:

@@ -121,12 +121,16 @@ class _SFALayer(nn.Module):
         return p.permute(0, 1, 2, 4, 5, 3).reshape(*p.shape[:3], -1)
 
     def expanded(self, p: Tensor, noise: tuple[float, torch.Generator] | None = None) -> Tensor:
+        """Quadratic expansion of the first SFA's outputs, plus the training noise if given.
+
+        With noise the result is the (contiguous) noise buffer, updated in place: the same
+        values as ``q + std * randn(q.shape)`` without two more temporaries.
+        """
         q = self.expand(self.sfa1(p))
-        if noise is not None and noise[0] > 0:
-            q = q + math.sqrt(noise[0]) * torch.randn(
-                q.shape, generator=noise[1], device=q.device, dtype=q.dtype
-            )
-        return q
+        if noise is None or noise[0] <= 0:
+            return q
+        noisy = torch.randn(q.shape, generator=noise[1], device=q.device, dtype=q.dtype)
+        return noisy.mul_(math.sqrt(noise[0])).add_(q)
 
     def forward(self, grid: Tensor) -> Tensor:
         return self.sfa2(self.expanded(self.patches(grid)))
@@ -149,6 +153,13 @@ class HierarchicalSFA(nn.Module):
     trained, drawn from a ``torch.Generator`` seeded with ``seed``; the forward pass is
     deterministic. Finally the ICA is fitted on the top-layer outputs of all frames.
 
+    With ``cache_outputs`` (the default) each trained layer's outputs for all frames are kept
+    (float32, on the module's device; 72 KiB per frame after RatLab's layer 1, about twice the
+    uint8 frames) and the next layer trains on them, so every layer's forward runs once per
+    frame instead of once per later pass. Without it memory does not grow with the number of
+    frames beyond the frames themselves, and the layers below are rerun for every pass. The
+    two give identical results.
+
     Args:
         output_dim: number of cells (outputs of the top SFA node and of the ICA).
         image_shape: ``(H, W, C)`` of the input images.
@@ -160,6 +171,7 @@ class HierarchicalSFA(nn.Module):
         chunk_size: frames per chunk when streaming training data.
         forward_chunk: frames per chunk in the forward pass (bounds memory, keeps caches warm).
         seed: seed for the training noise and the ICA initialisation.
+        cache_outputs: keep each trained layer's outputs for the next layer's training.
     """
 
     def __init__(
@@ -174,6 +186,7 @@ class HierarchicalSFA(nn.Module):
         chunk_size: int = 64,
         forward_chunk: int = 16,
         seed: int = 0,
+        cache_outputs: bool = True,
     ) -> None:
         super().__init__()
         if len(image_shape) != 3 or min(image_shape) < 1:
@@ -186,6 +199,7 @@ class HierarchicalSFA(nn.Module):
         self.image_shape = tuple(int(s) for s in image_shape)
         self.chunk_size = int(chunk_size)
         self.forward_chunk = int(forward_chunk)
+        self.cache_outputs = bool(cache_outputs)
         self.seed = int(seed)
         specs = [LayerSpec.from_any(s) for s in (RATLAB_LAYERS if layers is None else layers)]
         if not specs:
@@ -241,29 +255,48 @@ class HierarchicalSFA(nn.Module):
     def device(self) -> torch.device:
         return self.layers[0].sfa1.weight.device
 
-    def _run(self, grid: Tensor, n_layers: int) -> Tensor:
-        for layer in self.layers[:n_layers]:
+    def _run(self, grid: Tensor, start: int, stop: int) -> Tensor:
+        for layer in self.layers[start:stop]:
             grid = layer(grid)
         return grid
 
     # --------------------------------------------------------------- training
-    def _chunks(self, seqs: list[Tensor], n_layers: int) -> Iterator[tuple[Tensor, bool]]:
-        """Yield (input grid of layer ``n_layers``, starts-a-new-sequence) per chunk."""
+    def _chunks(self, seqs: list[Tensor], level: int, stop: int) -> Iterator[tuple[Tensor, bool]]:
+        """Yield (input grid of layer ``stop``, starts-a-new-sequence) per chunk of ``seqs``.
+
+        ``seqs`` are inputs of layer ``level`` (the frames for ``level = 0``); the chunks are
+        run through layers ``level .. stop - 1``.
+        """
         for seq in seqs:
             for start in range(0, seq.shape[0], self.chunk_size):
-                chunk = seq[start : start + self.chunk_size].to(self.device)
-                frames = self._to_float(chunk)
-                check_finite(frames, "HierarchicalSFA.fit")
-                yield self._run(frames, n_layers), start == 0
+                grid = seq[start : start + self.chunk_size].to(self.device)
+                if level == 0:
+                    grid = self._to_float(grid)
+                yield self._run(grid, level, stop), start == 0
 
-    def _fit_layer(self, i: int, seqs: list[Tensor], gen: torch.Generator) -> None:
+    def _outputs(self, seqs: list[Tensor], level: int, stop: int) -> list[Tensor]:
+        """Inputs of layer ``stop`` for all frames, ``[T, grid_h, grid_w, C]`` per sequence."""
+        geo = self.geometry[stop - 1]
+        shape = (geo.spec.grid[1], geo.spec.grid[0], geo.output_dim)
+        outs = []
+        for seq in seqs:
+            out = torch.empty(seq.shape[0], *shape, device=self.device)
+            row = 0
+            for grid, _ in self._chunks([seq], level, stop):
+                out[row : row + grid.shape[0]] = grid
+                row += grid.shape[0]
+            outs.append(out)
+        return outs
+
+    def _fit_layer(self, i: int, seqs: list[Tensor], level: int, gen: torch.Generator) -> None:
+        """Train layer ``i``'s node (first SFA, then second SFA on the noisy expansion)."""
         layer = self.layers[i]
         noise = (layer.geo.noise_var, gen)
-        for grid, new in self._chunks(seqs, i):
+        for grid, new in self._chunks(seqs, level, i):
             p = layer.patches(grid)  # [Tc, gh, gw, d]: each position its own sequence
             layer.sfa1.partial_fit(p.reshape(p.shape[0], -1, p.shape[-1]), new_sequence=new)
         layer.sfa1.finalize()
-        for grid, new in self._chunks(seqs, i):
+        for grid, new in self._chunks(seqs, level, i):
             q = layer.expanded(layer.patches(grid), noise)
             layer.sfa2.partial_fit(q.reshape(q.shape[0], -1, q.shape[-1]), new_sequence=new)
         layer.sfa2.finalize()
@@ -279,6 +312,7 @@ class HierarchicalSFA(nn.Module):
                     f"HierarchicalSFA.fit: sequence {j} must be [T >= 2, H, W, C], "
                     f"got {tuple(seq.shape)}"
                 )
+            check_finite(seq, f"HierarchicalSFA.fit: sequence {j}")
         return seqs
 
     @torch.no_grad()
@@ -287,12 +321,14 @@ class HierarchicalSFA(nn.Module):
 
         Frames may stay on the CPU (e.g. ``uint8``); chunks are moved to the module's device.
         """
-        seqs = self._as_sequences(frames)
+        seqs, level = self._as_sequences(frames), 0
         gen = torch.Generator(device=self.device).manual_seed(self.seed)
         for i in range(len(self.layers)):
-            self._fit_layer(i, seqs, gen)
+            self._fit_layer(i, seqs, level, gen)
+            if self.cache_outputs:
+                seqs, level = self._outputs(seqs, level, i + 1), i + 1
         if self.ica is not None:
-            tops = self._chunks(seqs, len(self.layers))
+            tops = self._chunks(seqs, level, len(self.layers))
             self.ica.fit(torch.cat([grid.reshape(grid.shape[0], -1) for grid, _ in tops]))
         return self
 
@@ -321,7 +357,7 @@ class HierarchicalSFA(nn.Module):
         flat, lead = self._prepare(x)
         outs = []
         for chunk in flat.split(self.forward_chunk):
-            y = self._run(self._to_float(chunk), len(self.layers))
+            y = self._run(self._to_float(chunk), 0, len(self.layers))
             y = y.reshape(chunk.shape[0], self.top_dim)
             outs.append(self.ica(y) if self.ica is not None else y)
         y = torch.cat(outs) if len(outs) != 1 else outs[0]

@@ -13,6 +13,10 @@ __all__ = ["SFA"]
 
 _F64 = torch.float64
 
+PIECE_BYTES = 8 << 20  # float64 bytes per time slice of a chunk (cache-sized copies) ...
+PIECE_MIN_ROWS = 1024  # ... but enough rows per slice for efficient Gram products
+GRAM_BLOCK = 140  # column block of add_gram's upper-triangle products (tuned on CPU, float64)
+
 
 def _as_tensor(x: Any, name: str) -> Tensor:
     if not isinstance(x, Tensor):
@@ -28,6 +32,13 @@ def check_finite(x: Tensor, name: str) -> None:
     if x.is_floating_point() and not bool(torch.isfinite(x).all()):
         n_bad = int((~torch.isfinite(x)).sum())
         raise ValueError(f"{name}: input contains {n_bad} NaN/inf values (shape {tuple(x.shape)})")
+
+
+def check_finite_fast(x: Tensor, name: str) -> None:
+    """:func:`check_finite` at the cost of one sum: only a non-finite sum (NaN/inf somewhere,
+    or an overflow) triggers the full element-wise check."""
+    if x.is_floating_point() and not bool(torch.isfinite(x.sum())):
+        check_finite(x, name)
 
 
 def as_features(x: Tensor, dim: int, name: str) -> Tensor:
@@ -57,6 +68,29 @@ def load_resizable_buffers(
         new = state_dict[key].shape
         if len(new) == old.ndim and all(o in (0, n) for o, n in zip(old.shape, new, strict=True)):
             module._buffers[name] = old.new_empty(new)
+
+
+def add_gram(acc: Tensor, x: Tensor, block: int = GRAM_BLOCK) -> None:
+    """``acc += x.T @ x`` on the upper triangle (and diagonal) only; the lower one is garbage.
+
+    The Gram matrix is symmetric, so only the column blocks ``i <= j`` are multiplied, one
+    ``addmm_`` per block row: with ``d / block`` blocks about ``(1 + block / d) / 2`` of the
+    full product's FLOPs (torch has no ``syrk``). Read the result with
+    :func:`symmetric_from_upper`. Inputs narrower than two blocks take one full product.
+    """
+    dim = x.shape[-1]
+    n_blocks = max(1, round(dim / block))
+    if n_blocks == 1:
+        acc.addmm_(x.T, x)
+        return
+    edges = [round(i * dim / n_blocks) for i in range(n_blocks + 1)]
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        acc[lo:hi, lo:].addmm_(x[:, lo:hi].T, x[:, lo:])
+
+
+def symmetric_from_upper(a: Tensor) -> Tensor:
+    """The symmetric matrix whose upper triangle (with the diagonal) is that of ``a``."""
+    return torch.triu(a) + torch.triu(a, 1).T
 
 
 class SFA(nn.Module):
@@ -133,8 +167,10 @@ class SFA(nn.Module):
         self._dim: int | None = None
         self._shift: Tensor | None = None  # first chunk's mean: shifted sums for precision
         self._sum: Tensor | None = None  # sum of (x - shift)
-        self._outer: Tensor | None = None  # sum of (x - shift)(x - shift)^T
-        self._dsum: Tensor | None = None  # sum of dx dx^T (not centred)
+        # Gram sums, upper triangle only (see add_gram): sum (x - shift)(x - shift)^T and
+        # sum dx dx^T (not centred).
+        self._outer: Tensor | None = None
+        self._dsum: Tensor | None = None
         self._n = 0
         self._n_diff = 0
         self._last: Tensor | None = None  # last row(s) of the open sequence, [S, D]
@@ -164,13 +200,14 @@ class SFA(nn.Module):
         if not seqs:
             raise ValueError("SFA.fit: got an empty list of sequences")
         for i, seq in enumerate(seqs):
-            seq = self._check_chunk(seq, f"SFA.fit: sequence {i}")
+            name = f"SFA.fit: sequence {i}"
+            seq = self._check_chunk(seq, name)
             if seq.shape[0] < 2:
                 raise ValueError(
                     f"SFA.fit: sequence {i} has length {seq.shape[0]}; "
                     "need at least 2 time steps to take a time difference"
                 )
-            self._accumulate(seq, new_sequence=True)
+            self._accumulate(seq, True)
         return self.finalize()
 
     def partial_fit(self, x: Tensor | Sequence[Tensor], new_sequence: bool = False) -> SFA:
@@ -184,7 +221,8 @@ class SFA(nn.Module):
             if not x:
                 raise ValueError("SFA.partial_fit: got an empty list of sequences")
             for i, seq in enumerate(x):
-                self._accumulate(self._check_chunk(seq, f"SFA.partial_fit: sequence {i}"), True)
+                name = f"SFA.partial_fit: sequence {i}"
+                self._accumulate(self._check_chunk(seq, name), True)
             return self
         self._accumulate(self._check_chunk(x, "SFA.partial_fit"), new_sequence)
         return self
@@ -203,7 +241,7 @@ class SFA(nn.Module):
             raise ValueError(
                 f"{name}: feature dimension {x.shape[-1]} differs from earlier chunks ({dim})"
             )
-        check_finite(x, name)
+        check_finite_fast(x, name)
         return x
 
     def _close_sequence(self) -> None:
@@ -216,6 +254,8 @@ class SFA(nn.Module):
         self._open_len = 0
 
     def _accumulate(self, x: Tensor, new_sequence: bool) -> None:
+        """Add a chunk ``[T, D]`` or ``[T, S, D]`` (continuing the open sequence unless
+        ``new_sequence``) to the float64 statistics, in time slices of ~``PIECE_BYTES``."""
         if x.ndim == 2:
             x = x.unsqueeze(1)  # [T, 1, D]
         if self._last is not None and not new_sequence and self._last.shape[0] != x.shape[1]:
@@ -227,22 +267,29 @@ class SFA(nn.Module):
             self._close_sequence()
         if self._shift is None:
             self._init_accumulators(x)
-        xs = x.to(_F64, copy=True)
-        xs -= self._shift  # shifted data: one-pass covariance without cancellation
-        flat = xs.reshape(-1, xs.shape[-1])
-        self._sum += flat.sum(0)
-        self._outer += flat.T @ flat
-        self._n += flat.shape[0]
-        if xs.shape[0] > 1:
-            dx = (xs[1:] - xs[:-1]).reshape(-1, xs.shape[-1])
-            self._dsum += dx.T @ dx
-            self._n_diff += dx.shape[0]
-        if self._last is not None:  # difference across the chunk boundary
-            bridge = xs[0] - self._last
-            self._dsum += bridge.T @ bridge
-            self._n_diff += bridge.shape[0]
-        self._last = xs[-1].clone()
-        self._open_len += xs.shape[0]
+        seqs = x.shape[1]
+        step = max(PIECE_BYTES // (8 * seqs * x.shape[2]), -(-PIECE_MIN_ROWS // seqs))
+        for piece in x.split(step):  # slices small enough for the float64 copies to stay cached
+            self._accumulate_piece(piece)
+
+    def _accumulate_piece(self, x: Tensor) -> None:
+        """Statistics of one time slice ``[t, S, D]`` of the open sequence."""
+        t, seqs, dim = x.shape
+        bridged = self._last is not None  # the open sequence's last row goes first
+        buf = torch.empty(t + bridged, seqs, dim, dtype=_F64, device=x.device)
+        xs = buf[bridged:]
+        torch.sub(x, self._shift, out=xs)  # one pass: cast to float64, shift for precision
+        if bridged:
+            buf[0] = self._last
+        self._sum += xs.view(-1, dim).sum(0)
+        add_gram(self._outer, xs.view(-1, dim))
+        self._n += t * seqs
+        if buf.shape[0] > 1:  # differences along time, across the slice boundary too
+            dx = torch.sub(buf[1:], buf[:-1])
+            add_gram(self._dsum, dx.view(-1, dim))
+            self._n_diff += dx.shape[0] * seqs
+        self._last = buf[-1].clone()
+        self._open_len += t
 
     def _init_accumulators(self, x: Tensor) -> None:
         dim = x.shape[-1]
@@ -261,8 +308,8 @@ class SFA(nn.Module):
             raise ValueError("SFA.finalize: no time differences (all sequences had length 1)")
         n, dim = self._n, self._dim
         mu = self._sum / n
-        cov = self._outer / n - torch.outer(mu, mu)
-        dcov = self._dsum / self._n_diff
+        cov = symmetric_from_upper(self._outer) / n - torch.outer(mu, mu)
+        dcov = symmetric_from_upper(self._dsum) / self._n_diff
         mean = self._shift + mu
         weight, delta = self._solve(cov, dcov, n, dim)
         dev = self.weight.device
@@ -274,7 +321,6 @@ class SFA(nn.Module):
         return self
 
     def _solve(self, cov: Tensor, dcov: Tensor, n: int, dim: int) -> tuple[Tensor, Tensor]:
-        cov = 0.5 * (cov + cov.T)
         try:
             evals, evecs = torch.linalg.eigh(cov)
         except RuntimeError as err:  # torch.linalg.LinAlgError subclasses RuntimeError
