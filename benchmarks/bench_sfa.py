@@ -1,52 +1,65 @@
 """Hierarchical SFA (RatLab's network): matmul floor, training cost, inference, peak memory.
 
-    python -m benchmarks.bench_sfa [--frames 400] [--repeats 5]   (from the repo root)
+    python -m benchmarks.bench_sfa [--frames 400] [--frames2 2N] [--repeats 5]   (repo root)
 
-Measures on this machine:
+Every time is reported twice: wall clock (the issue's measure) and the process's CPU time
+(``time.process_time``; on a shared machine, where other jobs take part of the cores, it is
+far less noisy). Measures on this machine:
 
-1. float64 ``X.T @ X`` rates (GFLOP/s) for the covariance shapes of the network (one chunk of
-   ``chunk_size`` frames times all patch positions of a layer, input dims from its geometry),
-   and float32 ``addmm`` rates for the forward matmuls the training passes make;
-2. FLOPs per training frame as :meth:`HierarchicalSFA.fit` does them: for every layer both SFAs'
-   ``cov`` and ``dcov`` (``2 n d^2`` each), plus the forward matmuls of the layers below, run
-   once per pass (``_fit_layer`` makes two passes over the frames, the ICA one more over all
-   layers). Floor ms/frame = sum over matmul kinds of FLOPs per frame / measured rate;
-3. ``HierarchicalSFA(30).fit`` on ``--frames`` rendered frames (a phase-separated walk of one
-   robot in the default world), ms/frame and measured / floor (goal <= 1.5); from the N and 2N
-   runs also the marginal ms/frame and the implied fixed cost per fit (the eigh solves);
+1. float64 ``X.T @ X`` rates (GFLOP/s) for the covariance shapes of the network (input dims
+   from its geometry; rows: one chunk of ``chunk_size`` frames times all patch positions of a
+   layer, and the cache-sized time slices ``SFA.partial_fit`` actually multiplies; the faster
+   of the two is used), and float32 ``addmm`` rates for the forward matmuls of the fit;
+2. the floor, in ms per training frame: for every layer both SFAs' ``cov`` and ``dcov`` as
+   full products (``2 n d^2`` FLOPs each, what issue 3 counts) plus the forward matmuls
+   :meth:`HierarchicalSFA.fit` must run (each layer's two SFAs once per frame when layer
+   outputs are kept, ``cache_outputs``), each at its measured rate. The floor is per frame:
+   it does **not** include the eigendecompositions (a fixed cost per fit, independent of the
+   number of frames). ``SFA`` multiplies only the upper-triangle blocks of each Gram matrix,
+   fewer FLOPs than the floor counts; that count is printed too;
+3. ``HierarchicalSFA(30).fit`` on ``N = --frames`` and ``--frames2`` (default ``2N``) rendered
+   frames (a phase-separated walk of one robot in the default world), each in a fresh child
+   process: ms/frame at both, and from the two the marginal cost per frame and the implied
+   fixed cost per fit (eigendecompositions, ICA: ``fit = fixed + frames * marginal``). The
+   goal is checked at the paper's 8000 frames per network: ``fixed / 8000 + marginal``;
 4. inference: ms/frame at a batch of 256, and ms for a single image;
-5. peak RSS of training in a subprocess (``ru_maxrss`` of the child, via ``os.wait4``) for N
-   and 2N frames; the peak at 18,000 frames is extrapolated linearly from the two (growing at
-   least by the frames' own size, which this script holds in memory).
+5. peak RSS of training in the child (``ru_maxrss``, via ``os.wait4``) at both frame counts;
+   the peak at 18,000 frames is extrapolated linearly from the two (growing at least by the
+   frames' own size plus the kept layer outputs, both of which grow with the frames).
 
-Goals (this 2-core machine): training within 1.5x of the floor, inference <= 0.5 ms/frame
-batched and <= 2 ms single, peak <= 4 GiB when training on 18,000 frames. MDP's figures for the
-same network on this machine type are kept in the JSON for comparison.
+Goals: training within 1.5x of the floor, inference <= 0.5 ms/frame batched and <= 2 ms
+single, peak <= 4 GiB when training on 18,000 frames. MDP's figures for the same network on
+this machine type are kept in the JSON for comparison.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from benchmarks.common import median_seconds, report
+from benchmarks.common import report
 from navhrl.envs import PanoramaRenderer, PhaseSeparatedWalk, World
 from navhrl.io import write_json
 from navhrl.modules.hierarchical_sfa import HierarchicalSFA
 from navhrl.modules.quadratic import QuadraticExpansion
+from navhrl.modules.sfa import gram_block_edges, slice_steps
 
 OUTPUT_DIM = 30
 TARGET_FRAMES = 18_000
+PAPER_FRAMES = 8_000  # frames per network in the paper: where the training goal is checked
 FRAME_MIB = 40 * 320 * 3 / 2**20  # one uint8 panorama
 INFER_BATCH = 256
 MDP = {  # MDP on this machine type (quoted by the issue)
@@ -77,27 +90,60 @@ def make_frames(n: int, seed: int = 0, batch: int = 256) -> torch.Tensor:
     return torch.cat([renderer.render(c[:, :2], c[:, 2]) for c in pose.split(batch)])
 
 
+# ------------------------------------------------------------------ timing
+def median_times(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> tuple[float, float]:
+    """Median (wall, CPU) seconds of ``fn()`` over ``repeats`` runs after ``warmup`` runs."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c)
+        wall.append(time.perf_counter() - w)
+    return statistics.median(wall), statistics.median(cpu)
+
+
 # ------------------------------------------------------------------ FLOP model
+def forward_runs(model: HierarchicalSFA) -> dict[tuple[int, int], int]:
+    """How often ``fit`` applies SFA ``k`` of layer ``j`` to each frame (passes of ``fit``)."""
+    n_layers = len(model.layers)
+    runs = {(j, k): 0 for j in range(n_layers) for k in (1, 2)}
+    for i in range(n_layers):
+        if model.cache_outputs:  # layer i's second pass, then its outputs are computed once
+            runs[i, 1] += 2
+            runs[i, 2] += 1
+            continue
+        for second in (False, True):  # _fit_layer(i): two passes through the layers below
+            for j in range(i):
+                runs[j, 1] += 1
+                runs[j, 2] += 1
+            if second:  # layer i's own sfa1 feeds the expansion for sfa2
+                runs[i, 1] += 1
+    if model.ica is not None and not model.cache_outputs:  # one more pass for the ICA input
+        for j in range(n_layers):
+            runs[j, 1] += 1
+            runs[j, 2] += 1
+    return runs
+
+
+def gram_flops_done(rows: int, d: int) -> int:
+    """FLOPs of ``add_gram`` on ``[rows, d]``: upper-triangle column blocks only."""
+    edges = gram_block_edges(d)
+    blocks = zip(edges[:-1], edges[1:], strict=True)
+    return sum(2 * rows * (hi - lo) * (d - lo) for lo, hi in blocks)
+
+
 def matmul_terms(model: HierarchicalSFA) -> list[dict[str, Any]]:
     """Every matmul kind of ``fit`` with its shape and how often it runs per training frame.
 
     ``kind="cov"``: float64 ``X.T @ X`` of ``X [rows, d]`` (``cov`` and ``dcov``: 2 per frame
-    and position); ``kind="fwd"``: float32 ``addmm`` ``[rows, d] @ [d, out]``. ``rows`` is one
-    chunk (``chunk_size`` frames) times the layer's positions; FLOPs are per frame.
+    and position), ``rows`` one chunk (``chunk_size`` frames times the layer's positions) and
+    ``slice_rows`` one time slice of ``SFA.partial_fit``; ``kind="fwd"``: float32 ``addmm``
+    ``[rows, d] @ [d, out]``. FLOPs are per frame (``flops``: full products, the floor;
+    ``flops_done``: what ``add_gram`` multiplies).
     """
-    n_layers = len(model.layers)
-    fwd_runs = {(j, k): 0 for j in range(n_layers) for k in (1, 2)}
-    for i in range(n_layers):  # _fit_layer(i): two passes through _chunks(seqs, i)
-        for second in (False, True):
-            for j in range(i):
-                fwd_runs[j, 1] += 1
-                fwd_runs[j, 2] += 1
-            if second:  # layer i's own sfa1 feeds the expansion for sfa2
-                fwd_runs[i, 1] += 1
-    if model.ica is not None:  # one more pass through all layers for the ICA input
-        for j in range(n_layers):
-            fwd_runs[j, 1] += 1
-            fwd_runs[j, 2] += 1
+    runs = forward_runs(model)
     terms = []
     for j, geo in enumerate(model.geometry):
         pos = geo.spec.grid[0] * geo.spec.grid[1]
@@ -106,18 +152,20 @@ def matmul_terms(model: HierarchicalSFA) -> list[dict[str, Any]]:
         e = QuadraticExpansion.output_dim_for(s)
         for k, d, out in ((1, geo.patch_dim, s), (2, e, o)):
             name = f"L{j + 1} sfa{k}"
+            slice_rows = min(model.chunk_size, slice_steps(pos, d)) * pos
             terms.append(
                 {
                     "name": name,
                     "kind": "cov",
                     "rows": rows,
+                    "slice_rows": slice_rows,
                     "d": d,
                     "out": None,
                     "per_frame": 2,
                     "flops": 2 * 2 * pos * d * d,
+                    "flops_done": 2 * gram_flops_done(pos, d),
                 }
             )
-            runs = fwd_runs[j, k]
             terms.append(
                 {
                     "name": name,
@@ -126,17 +174,17 @@ def matmul_terms(model: HierarchicalSFA) -> list[dict[str, Any]]:
                     "d": d,
                     "out": out,
                     "transposed": k == 2,
-                    "per_frame": runs,
-                    "flops": runs * 2 * pos * d * out,
+                    "per_frame": runs[j, k],
+                    "flops": runs[j, k] * 2 * pos * d * out,
                 }
             )
     return [t for t in terms if t["flops"] > 0]
 
 
-def matmul_rate(term: dict[str, Any], repeats: int) -> float:
-    """GFLOP/s of one matmul of ``term``'s shape (median of ``repeats``)."""
+def matmul_rate(term: dict[str, Any], rows: int, repeats: int) -> tuple[float, float]:
+    """(wall, CPU) GFLOP/s of one matmul of ``term``'s shape with ``rows`` rows (medians)."""
     gen = torch.Generator().manual_seed(0)
-    rows, d = term["rows"], term["d"]
+    d = term["d"]
     if term["kind"] == "cov":
         x = torch.randn(rows, d, generator=gen, dtype=torch.float64)
         flops = 2 * rows * d * d
@@ -155,7 +203,8 @@ def matmul_rate(term: dict[str, Any], repeats: int) -> float:
         def fn() -> torch.Tensor:
             return torch.addmm(b, x, w)
 
-    return flops / median_seconds(fn, repeats, warmup=1) / 1e9
+    wall, cpu = median_times(fn, repeats)
+    return flops / wall / 1e9, flops / cpu / 1e9
 
 
 # ------------------------------------------------------------- training child
@@ -163,12 +212,14 @@ def child(n: int, state_path: str | None) -> None:
     frames = make_frames(n)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     model = HierarchicalSFA(OUTPUT_DIM)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     model.fit(frames)
+    fit_cpu_s = time.process_time() - cpu_start
     fit_s = time.perf_counter() - start
     if state_path:
         torch.save(model.state_dict(), state_path)
-    print(json.dumps({"frames": n, "fit_s": fit_s, "rss_before_fit_kib": rss_before}))
+    result = {"frames": n, "fit_s": fit_s, "fit_cpu_s": fit_cpu_s, "rss_before_fit_kib": rss_before}
+    print(json.dumps(result))
 
 
 def run_child(n: int, state_path: str | None) -> dict[str, Any]:
@@ -192,166 +243,215 @@ def run_child(n: int, state_path: str | None) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------- main
-def row(what: str, value: float, unit: str, goal: str = "", **extra: Any) -> dict[str, Any]:
-    return {"what": what, "value": float(value), "unit": unit, "goal": goal, **extra}
+def row(
+    what: str, value: float, unit: str, goal: str = "", cpu: float | None = None, **extra: Any
+) -> dict[str, Any]:
+    """A table row: ``value`` from wall-clock times, ``cpu`` from CPU times (if measured)."""
+    cpu = None if cpu is None else float(cpu)
+    return {"what": what, "value": float(value), "cpu": cpu, "unit": unit, "goal": goal, **extra}
 
 
-def main() -> None:  # noqa: C901 - one linear report
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--frames",
         type=int,
         default=400,
-        help="training frames N (also 2N); the network needs >= ~200",
+        help="training frames N; the network needs >= ~200",
+    )
+    parser.add_argument(
+        "--frames2", type=int, default=None, help="second frame count (default 2N; 0: none)"
     )
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--_child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--_state", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args._child is not None:
-        child(args._child, args._state)
-        return
-    if args.frames < 2:
+    if args._child is None and args.frames < 2:
         parser.error("--frames must be at least 2 (SFA needs time differences)")
+    if args.frames2 is None:
+        args.frames2 = 2 * args.frames if args.frames < TARGET_FRAMES else 0
+    return args
+
+
+def floor_rows(model: HierarchicalSFA, repeats: int) -> tuple[list[dict], list[dict], float, float]:
+    """Measure the matmul rates; return (table rows, terms, floor wall, floor CPU) in ms/frame."""
     rows: list[dict[str, Any]] = []
-
-    # 5 (and 3): training in subprocesses first, so the parent's own memory does not matter
-    with tempfile.TemporaryDirectory() as tmp:
-        state_path = str(Path(tmp) / "sfa.pt")
-        runs = [run_child(args.frames, state_path)]
-        if args.frames < TARGET_FRAMES:
-            runs.append(run_child(2 * args.frames, None))
-        model = HierarchicalSFA(OUTPUT_DIM)
-        model.load_state_dict(torch.load(state_path))
-
-    # 1, 2: matmul rates and the floor
     terms = matmul_terms(model)
-    rates: dict[tuple, float] = {}
+    rates: dict[tuple, tuple[float, float]] = {}
     for t in terms:
-        key = (t["kind"], t["rows"], t["d"], t["out"], t.get("transposed"))
-        if key not in rates:
-            rates[key] = matmul_rate(t, args.repeats)
-            if t["kind"] == "cov":
-                what = f"f64 X.T@X [{t['rows']}x{t['d']}] ({t['name']})"
-            else:
-                what = f"f32 addmm [{t['rows']}x{t['d']}]@[{t['d']}x{t['out']}] ({t['name']})"
-            rows.append(row(what, rates[key], "GFLOP/s"))
-        t["rate_gflops"] = rates[key]
-        t["ms_per_frame"] = t["flops"] / (rates[key] * 1e9) * 1e3
-    cov_flops = sum(t["flops"] for t in terms if t["kind"] == "cov")
-    fwd_flops = sum(t["flops"] for t in terms if t["kind"] == "fwd")
-    floor_ms = sum(t["ms_per_frame"] for t in terms)
-    rows.append(row("cov+dcov FLOPs per frame (all SFAs)", cov_flops / 1e9, "GFLOP"))
-    rows.append(row("forward FLOPs per frame (fit passes)", fwd_flops / 1e9, "GFLOP"))
-    rows.append(row("floor: train (sum FLOPs/rate)", floor_ms, "ms/frame"))
-
-    # 3: measured training cost
-    for r in runs:
-        r["ms_per_frame"] = r["fit_s"] / r["frames"] * 1e3
-        rows.append(
-            row(
-                f"train HierarchicalSFA({OUTPUT_DIM}).fit, {r['frames']} frames",
-                r["ms_per_frame"],
-                "ms/frame",
-                f"<= {GOALS['train_over_floor']}x floor",
-            )
-        )
-    train_ms = runs[0]["ms_per_frame"]
-    over = GOALS["train_over_floor"]
-    rows.append(row("measured / floor", train_ms / floor_ms, "x", f"<= {over}"))
-    marginal = None
-    if len(runs) == 2:  # fit_s = fixed + frames * marginal: separates the solves (eigh etc.)
-        n1, n2 = runs[0]["frames"], runs[1]["frames"]
-        marginal = (runs[1]["fit_s"] - runs[0]["fit_s"]) / (n2 - n1) * 1e3
-        fixed_s = runs[0]["fit_s"] - n1 * marginal / 1e3
-        rows.append(row(f"train marginal cost ({n1} -> {n2} frames)", marginal, "ms/frame"))
-        rows.append(row("train fixed cost per fit (solves, ICA; implied)", fixed_s, "s"))
-        rows.append(row("marginal / floor", marginal / floor_ms, "x", f"<= {over}"))
-    rows.append(row("MDP train / measured (speed-up)", MDP["train_ms_per_frame"] / train_ms, "x"))
-
-    # 4: inference
-    batch = make_frames(INFER_BATCH, seed=1)
-    single = batch[0]
-    batched_ms = median_seconds(lambda: model(batch), args.repeats, warmup=1) * 1e3 / INFER_BATCH
-    single_ms = median_seconds(lambda: model(single), max(args.repeats, 20), warmup=3) * 1e3
+        shapes = [t["rows"]] + ([t["slice_rows"]] if t["kind"] == "cov" else [])
+        for n_rows in dict.fromkeys(shapes):
+            key = (t["kind"], n_rows, t["d"], t["out"], t.get("transposed"))
+            if key not in rates:
+                rates[key] = matmul_rate(t, n_rows, repeats)
+                if t["kind"] == "cov":
+                    what = f"f64 X.T@X [{n_rows}x{t['d']}] ({t['name']})"
+                else:
+                    what = f"f32 addmm [{n_rows}x{t['d']}]@[{t['d']}x{t['out']}] ({t['name']})"
+                rows.append(row(what, rates[key][0], "GFLOP/s", cpu=rates[key][1]))
+        best = [rates[(t["kind"], n, t["d"], t["out"], t.get("transposed"))] for n in shapes]
+        t["rate_gflops"] = max(r[0] for r in best)  # the faster shape: the lower floor
+        t["rate_gflops_cpu"] = max(r[1] for r in best)
+        t["ms_per_frame"] = t["flops"] / (t["rate_gflops"] * 1e9) * 1e3
+        t["ms_per_frame_cpu"] = t["flops"] / (t["rate_gflops_cpu"] * 1e9) * 1e3
+    cov = [t for t in terms if t["kind"] == "cov"]
     rows.append(
         row(
-            f"inference, batch {INFER_BATCH}",
-            batched_ms,
-            "ms/frame",
-            f"<= {GOALS['batched_ms_per_frame']}",
+            "cov+dcov FLOPs per frame, full products (floor)",
+            sum(t["flops"] for t in cov) / 1e9,
+            "GFLOP",
         )
     )
-    rows.append(row("inference, single image", single_ms, "ms", f"<= {GOALS['single_image_ms']}"))
-    rows.append(row("MDP batched / ours (speed-up)", MDP["batched_ms_per_frame"] / batched_ms, "x"))
-    rows.append(row("MDP single / ours (speed-up)", MDP["single_image_ms"] / single_ms, "x"))
+    done = sum(t["flops_done"] for t in cov) / 1e9
+    rows.append(row("cov+dcov FLOPs per frame multiplied (upper-triangle blocks)", done, "GFLOP"))
+    fwd = sum(t["flops"] for t in terms if t["kind"] == "fwd") / 1e9
+    rows.append(row("forward FLOPs per frame (fit's passes)", fwd, "GFLOP"))
+    floor = sum(t["ms_per_frame"] for t in terms)
+    floor_cpu = sum(t["ms_per_frame_cpu"] for t in terms)
+    what = "floor: train per frame (sum FLOPs/rate; excludes the eigendecompositions)"
+    rows.append(row(what, floor, "ms/frame", cpu=floor_cpu))
+    return rows, terms, floor, floor_cpu
 
-    # 5: memory
+
+def training_rows(runs: list[dict], floor: float, floor_cpu: float) -> tuple[list[dict], Any]:
+    """Per-frame training cost at the measured frame counts, marginal + fixed, at 8000."""
+    rows, over = [], GOALS["train_over_floor"]
+    for r in runs:
+        r["ms_per_frame"] = r["fit_s"] / r["frames"] * 1e3
+        r["ms_per_frame_cpu"] = r["fit_cpu_s"] / r["frames"] * 1e3
+        what = f"train HierarchicalSFA({OUTPUT_DIM}).fit, {r['frames']} frames (incl. fixed)"
+        rows.append(row(what, r["ms_per_frame"], "ms/frame", cpu=r["ms_per_frame_cpu"]))
+        what = f"  measured / floor at {r['frames']} frames"
+        rows.append(
+            row(what, r["ms_per_frame"] / floor, "x", cpu=r["ms_per_frame_cpu"] / floor_cpu)
+        )
+    if len(runs) < 2:
+        return rows, None
+    (a, b), fit = runs, {}
+    for key, suffix in (("fit_s", ""), ("fit_cpu_s", "_cpu")):
+        marginal = (b[key] - a[key]) / (b["frames"] - a["frames"]) * 1e3
+        fit["marginal" + suffix] = marginal
+        fit["fixed_s" + suffix] = a[key] - a["frames"] * marginal / 1e3
+        fit["at_paper" + suffix] = fit["fixed_s" + suffix] / PAPER_FRAMES * 1e3 + marginal
+    n1, n2 = a["frames"], b["frames"]
+    rows.append(
+        row(
+            f"train marginal cost ({n1} -> {n2} frames)",
+            fit["marginal"],
+            "ms/frame",
+            cpu=fit["marginal_cpu"],
+        )
+    )
+    what = "train fixed cost per fit (eigendecompositions, ICA; implied)"
+    rows.append(row(what, fit["fixed_s"], "s", cpu=fit["fixed_s_cpu"]))
+    what = "marginal / floor"
+    rows.append(
+        row(what, fit["marginal"] / floor, "x", f"<= {over}", cpu=fit["marginal_cpu"] / floor_cpu)
+    )
+    what = f"train at {PAPER_FRAMES} frames (fixed / {PAPER_FRAMES} + marginal)"
+    rows.append(row(what, fit["at_paper"], "ms/frame", cpu=fit["at_paper_cpu"]))
+    what = "  / floor (the goal; the floor excludes the eigendecompositions)"
+    ratio, ratio_cpu = fit["at_paper"] / floor, fit["at_paper_cpu"] / floor_cpu
+    rows.append(row(what, ratio, "x", f"<= {over}", cpu=ratio_cpu))
+    what = f"MDP train / ours at {PAPER_FRAMES} frames (speed-up)"
+    rows.append(row(what, MDP["train_ms_per_frame"] / fit["at_paper"], "x"))
+    return rows, fit
+
+
+def inference_rows(model: HierarchicalSFA, repeats: int) -> list[dict[str, Any]]:
+    batch = make_frames(INFER_BATCH, seed=1)
+    single = batch[0]
+    batched = [t * 1e3 / INFER_BATCH for t in median_times(lambda: model(batch), repeats)]
+    one = [t * 1e3 for t in median_times(lambda: model(single), max(repeats, 20), warmup=3)]
+    goal_b, goal_s = GOALS["batched_ms_per_frame"], GOALS["single_image_ms"]
+    return [
+        row(f"inference, batch {INFER_BATCH}", batched[0], "ms/frame", f"<= {goal_b}", batched[1]),
+        row("inference, single image", one[0], "ms", f"<= {goal_s}", one[1]),
+        row("MDP batched / ours (speed-up)", MDP["batched_ms_per_frame"] / batched[0], "x"),
+        row("MDP single / ours (speed-up)", MDP["single_image_ms"] / one[0], "x"),
+    ]
+
+
+def memory_rows(runs: list[dict], model: HierarchicalSFA) -> tuple[list[dict], float, str]:
+    rows = []
     for r in runs:
         r["peak_mib"] = r["peak_kib"] / 1024
         r["before_fit_mib"] = r["rss_before_fit_kib"] / 1024
         rows.append(row(f"peak RSS training {r['frames']} frames", r["peak_mib"], "MiB"))
-        rows.append(
-            row(
-                f"  of which before fit (frames rendered), {r['frames']}",
-                r["before_fit_mib"],
-                "MiB",
-            )
-        )
+        what = f"  of which before fit (frames rendered), {r['frames']}"
+        rows.append(row(what, r["before_fit_mib"], "MiB"))
     goal_mem = f"<= {GOALS['peak_mib_at_18000']:.0f}"
-    if len(runs) == 2:
-        (a, b) = runs
-        measured = (b["peak_mib"] - a["peak_mib"]) / (b["frames"] - a["frames"])
-        # the frames themselves are held in memory by this script: the peak grows at least by
-        # their size (a flat or falling measured peak is allocator noise around a fixed cost)
-        slope = max(measured, FRAME_MIB)
-        peak_target = a["peak_mib"] + slope * (TARGET_FRAMES - a["frames"])
-        rows.append(row("peak growth per 1000 frames (measured)", measured * 1000, "MiB"))
-        how = (
-            f"extrapolated linearly from {a['frames']} and {b['frames']} frames, growth at "
-            f"least the frames' own {FRAME_MIB * 1000:.1f} MiB per 1000"
-        )
-        rows.append(
-            row(
-                f"peak at {TARGET_FRAMES} frames ({how})",
-                peak_target,
-                "MiB",
-                goal_mem,
-                extrapolated=True,
-            )
-        )
-    else:
-        peak_target, how = runs[0]["peak_mib"], f"measured at {runs[0]['frames']} frames"
-        rows.append(
-            row(
-                f"peak at {args.frames} frames (measured)",
-                peak_target,
-                "MiB",
-                goal_mem,
-                extrapolated=False,
-            )
-        )
+    if len(runs) < 2:
+        peak, how = runs[0]["peak_mib"], f"measured at {runs[0]['frames']} frames"
+        what = f"peak at {runs[0]['frames']} frames (measured)"
+        rows.append(row(what, peak, "MiB", goal_mem, extrapolated=False))
+        return rows, peak, how
+    a, b = runs
+    measured = (b["peak_mib"] - a["peak_mib"]) / (b["frames"] - a["frames"])
+    # What certainly grows with the frames: the frames (held by this script) and the kept
+    # layer outputs (float32, the largest layer's; a flat or falling measured peak is
+    # allocator noise around a fixed cost).
+    kept = 0.0
+    if model.cache_outputs:
+        kept = max(math.prod(shape) for shape in model.layer_shapes()) * 4 / 2**20
+    slope = max(measured, FRAME_MIB + kept)
+    peak = a["peak_mib"] + slope * (TARGET_FRAMES - a["frames"])
+    rows.append(row("peak growth per 1000 frames (measured)", measured * 1000, "MiB"))
+    how = (
+        f"extrapolated linearly from {a['frames']} and {b['frames']} frames, growth at least "
+        f"the frames' own {FRAME_MIB * 1000:.1f} + kept layer outputs {kept * 1000:.1f} "
+        "MiB per 1000"
+    )
+    what = f"peak at {TARGET_FRAMES} frames ({how})"
+    rows.append(row(what, peak, "MiB", goal_mem, extrapolated=True))
+    return rows, peak, how
+
+
+def main() -> None:
+    args = parse_args()
+    if args._child is not None:
+        child(args._child, args._state)
+        return
+    # 5 (and 3): training in subprocesses first, so the parent's own memory does not matter
+    with tempfile.TemporaryDirectory() as tmp:
+        state_path = str(Path(tmp) / "sfa.pt")
+        runs = [run_child(args.frames, state_path)]
+        if args.frames2:
+            runs.append(run_child(args.frames2, None))
+        model = HierarchicalSFA(OUTPUT_DIM)
+        model.load_state_dict(torch.load(state_path))
+
+    rows, terms, floor, floor_cpu = floor_rows(model, args.repeats)  # 1, 2
+    train, fit = training_rows(runs, floor, floor_cpu)  # 3
+    rows += train
+    rows += inference_rows(model, args.repeats)  # 4
+    mem, peak, how = memory_rows(runs, model)  # 5
+    rows += mem
     for key, value in MDP.items():
         unit = "ms/frame" if key.endswith("per_frame") else "ms"
         rows.append(row(f"MDP reference: {key}", value, unit))
 
-    path = report("sfa", rows, ["what", "value", "unit", "goal"])
+    path = report("sfa", rows, ["what", "value", "cpu", "unit", "goal"])
     data = json.loads(path.read_text())
     data.update(
         {
             "args": vars(args) | {"threads": torch.get_num_threads()},
+            "columns": {"value": "from wall-clock times", "cpu": "from process CPU times"},
             "mdp_reference": MDP,
             "goals": GOALS,
             "floor_model": {
                 "formula": "floor_ms = sum_k flops_per_frame_k / rate_k; cov/dcov: 2*P*d^2 each "
-                "per frame (f64 X.T@X), forward: runs*2*P*d*out (f32 addmm), runs counted from "
-                "fit's passes (2 per layer through the layers below, 1 more for the ICA)",
+                "per frame (f64 X.T@X, full product, at the faster of the chunk and slice "
+                "shapes), forward: runs*2*P*d*out (f32 addmm), runs counted from fit's "
+                "passes; excludes the eigendecompositions (fixed cost per fit)",
                 "terms": terms,
-                "floor_ms_per_frame": floor_ms,
-                "marginal_ms_per_frame": marginal,
+                "floor_ms_per_frame": floor,
+                "floor_ms_per_frame_cpu": floor_cpu,
             },
+            "training_fit": fit,
+            "paper_frames": PAPER_FRAMES,
             "training_runs": runs,
-            "peak_mib_at_18000": {"value": peak_target, "how": how},
+            "peak_mib_at_18000": {"value": peak, "how": how},
         }
     )
     write_json(path, data)

@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+import navhrl.modules.hierarchical_sfa as hsfa
 from navhrl.modules import HierarchicalSFA, LayerSpec, QuadraticExpansion
 
 F64 = torch.float64
@@ -95,6 +96,23 @@ def test_default_ratlab_geometry_shapes() -> None:
     assert model(images[0]).shape == (30,)
     hd = HierarchicalSFA(output_dim=50, use_ica=False)
     assert hd.layer_shapes()[-1] == (1, 1, 50) and hd.ica is None
+
+
+def test_layer_forward_equals_patches_then_node(monkeypatch) -> None:
+    """The fast forward (conv2d first SFA, sliced feature-major expansion) is the node
+    ``sfa2(expand(sfa1(patch)))`` applied to every patch, on every layer."""
+    monkeypatch.setattr(hsfa, "EXPAND_SLICE", 7)  # several slices, a ragged last one
+    model = _randomize(HierarchicalSFA(**SMALL))
+    gen = torch.Generator().manual_seed(1)
+    grid = torch.rand(3, 8, 24, 3, generator=gen)
+    for layer in model.layers:
+        p = layer.patches(grid)
+        ref = layer.sfa2(QuadraticExpansion.reference(layer.sfa1(p)))
+        out = layer(grid)
+        torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+        grid = out
+    double = model.layers[0](torch.rand(2, 8, 24, 3, generator=gen, dtype=F64))
+    assert double.dtype == F64
 
 
 def test_geometry_is_validated() -> None:

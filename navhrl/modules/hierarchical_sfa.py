@@ -14,13 +14,16 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from navhrl.modules.ica import ICA
 from navhrl.modules.quadratic import QuadraticExpansion
-from navhrl.modules.sfa import SFA, check_finite
+from navhrl.modules.sfa import SFA, as_features, check_finite
 
 __all__ = ["HierarchicalSFA", "LayerSpec", "RATLAB_LAYERS"]
+
+EXPAND_SLICE = 2048  # positions per slice of the forward's expansion (fits the CPU's L2 cache)
 
 # RatLab's default network, all pairs as (width, height).
 RATLAB_LAYERS: tuple[dict[str, Any], ...] = (
@@ -133,7 +136,33 @@ class _SFALayer(nn.Module):
         return noisy.mul_(math.sqrt(noise[0])).add_(q)
 
     def forward(self, grid: Tensor) -> Tensor:
-        return self.sfa2(self.expanded(self.patches(grid)))
+        """``[B, H, W, C]`` -> ``[B, grid_h, grid_w, out]``: ``sfa2(expand(sfa1(patch)))`` at
+        every position (the noise-free node), computed feature-major.
+
+        The first SFA is a strided convolution (no patch copies), the expansion and the second
+        SFA run on slices of ``EXPAND_SLICE`` positions so the expansion stays in cache, and
+        ``W2^T @ Q^T`` has the wide output a BLAS is fast at. The result is a transposed view.
+        """
+        (gw, gh), batch = self.geo.spec.grid, grid.shape[0]
+        zt = self.sfa1_feature_major(grid)  # [sfa_dim, B * gh * gw]
+        weight, bias = self.sfa2._affine(zt.dtype)
+        yt = zt.new_empty(weight.shape[1], zt.shape[1])
+        buf = zt.new_empty(self.expand.output_dim, min(EXPAND_SLICE, zt.shape[1]))
+        for lo in range(0, zt.shape[1], EXPAND_SLICE):
+            hi = min(lo + EXPAND_SLICE, zt.shape[1])
+            q = self.expand.feature_major(zt[:, lo:hi], buf[:, : hi - lo])
+            torch.addmm(bias[:, None], weight.T, q, out=yt[:, lo:hi])
+        return yt.T.reshape(batch, gh, gw, yt.shape[0])
+
+    def sfa1_feature_major(self, grid: Tensor) -> Tensor:
+        """The first SFA at every position, ``[sfa_dim, B * gh * gw]``, as a strided conv2d
+        of the grid with the node's weights (patch features in (row, column, channel) order)."""
+        (fw, fh), (sw, sh) = self.geo.spec.field, self.geo.spec.stride
+        grid = as_features(grid, self.geo.in_channels, "HierarchicalSFA layer")
+        weight, bias = self.sfa1._affine(grid.dtype)
+        kernel = weight.T.reshape(-1, fh, fw, grid.shape[-1]).permute(0, 3, 1, 2)
+        z = F.conv2d(grid.permute(0, 3, 1, 2), kernel.contiguous(), bias, stride=(sh, sw))
+        return z.transpose(0, 1).reshape(z.shape[1], -1)  # [out, B, gh, gw] -> [out, N]
 
 
 class HierarchicalSFA(nn.Module):

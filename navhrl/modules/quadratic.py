@@ -67,15 +67,22 @@ class QuadraticExpansion(nn.Module):
                 rows, cols = self.rows, self.cols
             prods = flat.index_select(1, rows) * flat.index_select(1, cols)
             return torch.cat([flat, prods], 1).reshape(*lead, -1)
-        xt = flat.T.contiguous()  # [n, N], feature-major
-        out = xt.new_empty(self.output_dim_for(n), xt.shape[1])
+        out = self.feature_major(flat.T.contiguous())
+        # The transposed view reshapes without a copy; matmuls accept it as is.
+        return out.T.reshape(*lead, out.shape[0])
+
+    def feature_major(self, xt: Tensor, out: Tensor | None = None) -> Tensor:
+        """The expansion of feature-major ``xt [n, N]`` as ``[n + n(n+1)/2, N]`` (into ``out``
+        if given): one contiguous block of products per row of the upper triangle."""
+        n = xt.shape[0]
+        if out is None:
+            out = xt.new_empty(self.output_dim_for(n), xt.shape[1])
         out[:n] = xt
         row = n
         for i in range(n):
             torch.mul(xt[i : i + 1], xt[i:], out=out[row : row + n - i])
             row += n - i
-        # The transposed view reshapes without a copy; matmuls accept it as is.
-        return out.T.reshape(*lead, out.shape[0])
+        return out
 
     @staticmethod
     def reference(x: Tensor) -> Tensor:

@@ -70,6 +70,18 @@ def load_resizable_buffers(
             module._buffers[name] = old.new_empty(new)
 
 
+def slice_steps(seqs: int, dim: int) -> int:
+    """Time steps per slice of a ``[T, seqs, dim]`` chunk in :meth:`SFA.partial_fit`."""
+    return max(1, PIECE_BYTES // (8 * seqs * dim), -(-PIECE_MIN_ROWS // seqs))
+
+
+def gram_block_edges(dim: int, block: int = GRAM_BLOCK) -> list[int]:
+    """Column block boundaries :func:`add_gram` uses for ``dim`` features (``[0, dim]``: one
+    full product)."""
+    n_blocks = max(1, round(dim / block))
+    return [round(i * dim / n_blocks) for i in range(n_blocks + 1)]
+
+
 def add_gram(acc: Tensor, x: Tensor, block: int = GRAM_BLOCK) -> None:
     """``acc += x.T @ x`` on the upper triangle (and diagonal) only; the lower one is garbage.
 
@@ -78,12 +90,10 @@ def add_gram(acc: Tensor, x: Tensor, block: int = GRAM_BLOCK) -> None:
     full product's FLOPs (torch has no ``syrk``). Read the result with
     :func:`symmetric_from_upper`. Inputs narrower than two blocks take one full product.
     """
-    dim = x.shape[-1]
-    n_blocks = max(1, round(dim / block))
-    if n_blocks == 1:
+    edges = gram_block_edges(x.shape[-1], block)
+    if len(edges) == 2:
         acc.addmm_(x.T, x)
         return
-    edges = [round(i * dim / n_blocks) for i in range(n_blocks + 1)]
     for lo, hi in zip(edges[:-1], edges[1:], strict=True):
         acc[lo:hi, lo:].addmm_(x[:, lo:hi].T, x[:, lo:])
 
@@ -267,9 +277,8 @@ class SFA(nn.Module):
             self._close_sequence()
         if self._shift is None:
             self._init_accumulators(x)
-        seqs = x.shape[1]
-        step = max(PIECE_BYTES // (8 * seqs * x.shape[2]), -(-PIECE_MIN_ROWS // seqs))
-        for piece in x.split(step):  # slices small enough for the float64 copies to stay cached
+        # slices small enough for the float64 copies to stay in cache
+        for piece in x.split(slice_steps(x.shape[1], x.shape[2])):
             self._accumulate_piece(piece)
 
     def _accumulate_piece(self, x: Tensor) -> None:
