@@ -102,6 +102,7 @@ def test_layer_forward_equals_patches_then_node(monkeypatch) -> None:
     """The fast forward (conv2d first SFA, sliced feature-major expansion) is the node
     ``sfa2(expand(sfa1(patch)))`` applied to every patch, on every layer."""
     monkeypatch.setattr(hsfa, "EXPAND_SLICE", 7)  # several slices, a ragged last one
+    monkeypatch.setattr(hsfa, "FEATURE_MAJOR_MIN_POSITIONS", 1)  # the batched path throughout
     model = _randomize(HierarchicalSFA(**SMALL))
     gen = torch.Generator().manual_seed(1)
     grid = torch.rand(3, 8, 24, 3, generator=gen)

@@ -24,6 +24,7 @@ from navhrl.modules.sfa import SFA, as_features, check_finite
 __all__ = ["HierarchicalSFA", "LayerSpec", "RATLAB_LAYERS"]
 
 EXPAND_SLICE = 2048  # positions per slice of the forward's expansion (fits the CPU's L2 cache)
+FEATURE_MAJOR_MIN_POSITIONS = 256  # from this many positions on, the forward is feature-major
 
 # RatLab's default network, all pairs as (width, height).
 RATLAB_LAYERS: tuple[dict[str, Any], ...] = (
@@ -139,11 +140,16 @@ class _SFALayer(nn.Module):
         """``[B, H, W, C]`` -> ``[B, grid_h, grid_w, out]``: ``sfa2(expand(sfa1(patch)))`` at
         every position (the noise-free node), computed feature-major.
 
-        The first SFA is a strided convolution (no patch copies), the expansion and the second
-        SFA run on slices of ``EXPAND_SLICE`` positions so the expansion stays in cache, and
-        ``W2^T @ Q^T`` has the wide output a BLAS is fast at. The result is a transposed view.
+        From ``FEATURE_MAJOR_MIN_POSITIONS`` positions on (a batch of frames in layer 1), the
+        first SFA is a strided convolution (no patch copies), the expansion and the second SFA
+        run on slices of ``EXPAND_SLICE`` positions so the expansion stays in cache, and
+        ``W2^T @ Q^T`` has the wide output a BLAS is fast at; the result is a transposed view.
+        Fewer positions (a single image, the upper layers) take the plain patch path, which
+        has less per-call overhead.
         """
         (gw, gh), batch = self.geo.spec.grid, grid.shape[0]
+        if batch * gw * gh < FEATURE_MAJOR_MIN_POSITIONS:
+            return self.sfa2(self.expanded(self.patches(grid)))
         zt = self.sfa1_feature_major(grid)  # [sfa_dim, B * gh * gw]
         weight, bias = self.sfa2._affine(zt.dtype)
         yt = zt.new_empty(weight.shape[1], zt.shape[1])
@@ -155,14 +161,18 @@ class _SFALayer(nn.Module):
         return yt.T.reshape(batch, gh, gw, yt.shape[0])
 
     def sfa1_feature_major(self, grid: Tensor) -> Tensor:
-        """The first SFA at every position, ``[sfa_dim, B * gh * gw]``, as a strided conv2d
-        of the grid with the node's weights (patch features in (row, column, channel) order)."""
-        (fw, fh), (sw, sh) = self.geo.spec.field, self.geo.spec.stride
+        """The first SFA at every position, ``[sfa_dim, B * gh * gw]``.
+
+        A strided conv2d of the grid with the node's weights (patch features in (row, column,
+        channel) order): no patch copies.
+        """
         grid = as_features(grid, self.geo.in_channels, "HierarchicalSFA layer")
         weight, bias = self.sfa1._affine(grid.dtype)
+        (fw, fh), (sw, sh) = self.geo.spec.field, self.geo.spec.stride
         kernel = weight.T.reshape(-1, fh, fw, grid.shape[-1]).permute(0, 3, 1, 2)
         z = F.conv2d(grid.permute(0, 3, 1, 2), kernel.contiguous(), bias, stride=(sh, sw))
-        return z.transpose(0, 1).reshape(z.shape[1], -1)  # [out, B, gh, gw] -> [out, N]
+        # [out, B, gh, gw] -> [out, N], contiguous (the conv may return channels-last)
+        return z.transpose(0, 1).reshape(z.shape[1], -1).contiguous()
 
 
 class HierarchicalSFA(nn.Module):
@@ -213,7 +223,7 @@ class HierarchicalSFA(nn.Module):
         ica: Mapping[str, Any] | None = None,
         rank_tol: float = 1e-8,
         chunk_size: int = 64,
-        forward_chunk: int = 16,
+        forward_chunk: int = 32,
         seed: int = 0,
         cache_outputs: bool = True,
     ) -> None:
