@@ -121,6 +121,19 @@ def test_blocked_gram_and_time_slices_match_the_plain_statistics(monkeypatch) ->
     torch.testing.assert_close(streamed.weight, plain.weight, atol=1e-9, rtol=1e-8)
 
 
+def test_cholesky_whitening_equals_eigenvector_whitening(monkeypatch) -> None:
+    """Full-rank input is solved with a Cholesky factor; the solution is the one the
+    eigenvector whitening (used for rank-deficient input) gives."""
+    x = _random_walk(3000, 12, seed=9)
+    fast = SFA(5).fit(x)
+    monkeypatch.setattr(SFA, "_solve_full_rank", lambda *args: None)
+    eig = SFA(5).fit(x)
+    assert fast.n_dropped == 0 and eig.n_dropped == 0
+    torch.testing.assert_close(fast.delta, eig.delta, atol=1e-12, rtol=1e-9)
+    torch.testing.assert_close(fast.weight, eig.weight, atol=1e-9, rtol=1e-7)
+    torch.testing.assert_close(fast.bias, eig.bias, atol=1e-9, rtol=1e-7)
+
+
 def test_parallel_sequences_equal_a_list_of_sequences() -> None:
     x = _random_walk(400, 4, seed=3).reshape(200, 2, 4)  # [T, S=2, D]
     stacked = SFA(2).fit(x)

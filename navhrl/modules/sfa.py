@@ -330,6 +330,16 @@ class SFA(nn.Module):
         return self
 
     def _solve(self, cov: Tensor, dcov: Tensor, n: int, dim: int) -> tuple[Tensor, Tensor]:
+        """The generalized eigenproblem ``dcov w = delta cov w`` (Eq. 1), slowest first.
+
+        Full-rank input (every covariance eigenvalue above ``rank_tol`` x the largest) is
+        whitened with a Cholesky factor (:meth:`_solve_full_rank`); otherwise, or if that
+        fails, with the eigenvectors of ``cov``, dropping the near-null directions.
+        """
+        solved = self._solve_full_rank(cov, dcov, dim)
+        if solved is not None:
+            self.n_dropped = 0
+            return self._finish(*solved, n, dim)
         try:
             evals, evecs = torch.linalg.eigh(cov)
         except RuntimeError as err:  # torch.linalg.LinAlgError subclasses RuntimeError
@@ -360,14 +370,46 @@ class SFA(nn.Module):
             )
         whiten = evecs[:, keep] / evals[keep].sqrt()  # [D, k]
         dcov_w = whiten.T @ dcov @ whiten
-        dcov_w = 0.5 * (dcov_w + dcov_w.T)
+        delta, rot = self._slowest(dcov_w)
+        return self._finish(whiten @ rot, delta, n, dim)
+
+    def _solve_full_rank(self, cov: Tensor, dcov: Tensor, dim: int) -> tuple[Tensor, Tensor] | None:
+        """``(weight, delta)`` via ``cov = L L^T``: ``eigh(L^-1 dcov L^-T) = (delta, R)``,
+        ``weight = L^-T R``; ``None`` if some direction would be dropped or ``cov`` is not
+        numerically positive definite.
+
+        The same solution as eigenvector whitening (``W^T cov W = I``, ``W^T dcov W`` diagonal)
+        with one ``eigvalsh`` (for the rank test), a Cholesky factor and two triangular solves
+        in place of an ``eigh`` and two products: a third less work for RatLab's 2688-D node.
+        """
+        if dim < self.output_dim:
+            return None
         try:
-            delta, rot = torch.linalg.eigh(dcov_w)
+            evals = torch.linalg.eigvalsh(cov)
+        except RuntimeError:
+            return None
+        top = float(evals[-1])
+        if not (top > 0.0 and float(evals[0]) > self.rank_tol * top):
+            return None
+        chol, info = torch.linalg.cholesky_ex(cov)
+        if int(info) != 0:
+            return None
+        half = torch.linalg.solve_triangular(chol, dcov, upper=False)  # L^-1 dcov
+        dcov_w = torch.linalg.solve_triangular(chol, half.T, upper=False)  # L^-1 dcov L^-T
+        delta, rot = self._slowest(dcov_w)
+        return torch.linalg.solve_triangular(chol.T, rot, upper=True), delta
+
+    def _slowest(self, dcov_w: Tensor) -> tuple[Tensor, Tensor]:
+        """The ``output_dim`` smallest eigenpairs ``(delta, R)`` of the whitened ``dcov``."""
+        try:
+            delta, rot = torch.linalg.eigh(0.5 * (dcov_w + dcov_w.T))
         except RuntimeError as err:
             raise ValueError("SFA: eigendecomposition of the whitened derivative failed") from err
-        weight = whiten @ rot[:, : self.output_dim]
-        delta = delta[: self.output_dim].clamp_min(0.0)
-        # Deterministic sign: the largest-magnitude weight of each output is positive.
+        return delta[: self.output_dim].clamp_min(0.0), rot[:, : self.output_dim]
+
+    def _finish(self, weight: Tensor, delta: Tensor, n: int, dim: int) -> tuple[Tensor, Tensor]:
+        """Deterministic signs (the largest-magnitude weight of each output is positive) and a
+        finiteness check of the solution."""
         idx = weight.abs().argmax(0)
         weight = weight * weight.gather(0, idx.unsqueeze(0)).sign()
         if not (bool(torch.isfinite(weight).all()) and bool(torch.isfinite(delta).all())):
