@@ -127,14 +127,22 @@ class _SFALayer(nn.Module):
     def expanded(self, p: Tensor, noise: tuple[float, torch.Generator] | None = None) -> Tensor:
         """Quadratic expansion of the first SFA's outputs, plus the training noise if given.
 
-        With noise the result is the (contiguous) noise buffer, updated in place: the same
-        values as ``q + std * randn(q.shape)`` without two more temporaries.
+        With noise the result is the (contiguous, row-major) noise buffer, updated in place
+        slice by slice from the feature-major expansion: the same values as
+        ``q + std * randn(q.shape)`` without the temporaries or a full-size transposed read.
         """
-        q = self.expand(self.sfa1(p))
         if noise is None or noise[0] <= 0:
-            return q
-        noisy = torch.randn(q.shape, generator=noise[1], device=q.device, dtype=q.dtype)
-        return noisy.mul_(math.sqrt(noise[0])).add_(q)
+            return self.expand(self.sfa1(p))
+        z = self.sfa1(p)
+        shape = (*z.shape[:-1], self.expand.output_dim)
+        noisy = torch.randn(shape, generator=noise[1], device=z.device, dtype=z.dtype)
+        noisy.mul_(math.sqrt(noise[0]))
+        rows, zt = noisy.view(-1, shape[-1]), z.reshape(-1, z.shape[-1]).T.contiguous()
+        buf = zt.new_empty(shape[-1], min(EXPAND_SLICE, zt.shape[1]))
+        for lo in range(0, zt.shape[1], EXPAND_SLICE):
+            hi = min(lo + EXPAND_SLICE, zt.shape[1])
+            rows[lo:hi].add_(self.expand.feature_major(zt[:, lo:hi], buf[:, : hi - lo]).T)
+        return noisy
 
     def forward(self, grid: Tensor) -> Tensor:
         """``[B, H, W, C]`` -> ``[B, grid_h, grid_w, out]``: ``sfa2(expand(sfa1(patch)))`` at
@@ -186,8 +194,8 @@ class HierarchicalSFA(nn.Module):
     then its second SFA on the noisy quadratic expansion. The node of a layer is trained on the
     patches of all positions pooled, each position being its own time series (time differences
     along time at a fixed position), so all positions share one parameter set. Frames are
-    streamed in chunks of ``chunk_size`` through the layers below (deterministic, no noise),
-    so memory does not grow with the number of frames. The Gaussian noise (variance
+    streamed in chunks of ``chunk_size`` through the layers below (deterministic, no noise);
+    each SFA accumulates its float64 statistics chunk by chunk. The Gaussian noise (variance
     ``noise_var``) is added only to the training input of the second SFA of the node being
     trained, drawn from a ``torch.Generator`` seeded with ``seed``; the forward pass is
     deterministic. Finally the ICA is fitted on the top-layer outputs of all frames.
