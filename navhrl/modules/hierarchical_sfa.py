@@ -201,7 +201,7 @@ class HierarchicalSFA(nn.Module):
     deterministic. Finally the ICA is fitted on the top-layer outputs of all frames.
 
     With ``cache_outputs`` (the default) each trained layer's outputs for all frames are kept
-    (float32, on the module's device; 72 KiB per frame after RatLab's layer 1, about twice the
+    (float32, on the module's device; 71 KiB per frame after RatLab's layer 1, about twice the
     uint8 frames) and the next layer trains on them, so every layer's forward runs once per
     frame instead of once per later pass. Without it memory does not grow with the number of
     frames beyond the frames themselves, and the layers below are rerun for every pass. The

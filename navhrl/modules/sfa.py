@@ -75,15 +75,15 @@ def slice_steps(seqs: int, dim: int) -> int:
     return max(1, PIECE_BYTES // (8 * seqs * dim), -(-PIECE_MIN_ROWS // seqs))
 
 
-def gram_block_edges(dim: int, block: int = GRAM_BLOCK) -> list[int]:
+def gram_block_edges(dim: int, block: int | None = None) -> list[int]:
     """Column block boundaries :func:`add_gram` uses for ``dim`` features (``[0, dim]``: one
-    full product)."""
-    n_blocks = max(1, round(dim / block))
+    full product); ``block`` defaults to ``GRAM_BLOCK``."""
+    n_blocks = max(1, round(dim / (GRAM_BLOCK if block is None else block)))
     return [round(i * dim / n_blocks) for i in range(n_blocks + 1)]
 
 
-def add_gram(acc: Tensor, x: Tensor, block: int = GRAM_BLOCK) -> None:
-    """``acc += x.T @ x`` on the upper triangle (and diagonal) only; the lower one is garbage.
+def add_gram(acc: Tensor, x: Tensor, block: int | None = None) -> None:
+    """``acc += x.T @ x`` on the upper triangle (and diagonal); the lower one is undefined.
 
     The Gram matrix is symmetric, so only the column blocks ``i <= j`` are multiplied, one
     ``addmm_`` per block row: with ``d / block`` blocks about ``(1 + block / d) / 2`` of the
