@@ -129,6 +129,7 @@ def test_cholesky_whitening_equals_eigenvector_whitening(monkeypatch) -> None:
     monkeypatch.setattr(SFA, "_solve_full_rank", lambda *args: None)
     eig = SFA(5).fit(x)
     assert fast.n_dropped == 0 and eig.n_dropped == 0
+    assert fast.weight.is_contiguous()  # a transposed weight changes the forward's rounding
     torch.testing.assert_close(fast.delta, eig.delta, atol=1e-12, rtol=1e-9)
     torch.testing.assert_close(fast.weight, eig.weight, atol=1e-9, rtol=1e-7)
     torch.testing.assert_close(fast.bias, eig.bias, atol=1e-9, rtol=1e-7)

@@ -408,10 +408,12 @@ class SFA(nn.Module):
         return delta[: self.output_dim].clamp_min(0.0), rot[:, : self.output_dim]
 
     def _finish(self, weight: Tensor, delta: Tensor, n: int, dim: int) -> tuple[Tensor, Tensor]:
-        """Deterministic signs (the largest-magnitude weight of each output is positive) and a
-        finiteness check of the solution."""
+        """Deterministic signs (the largest-magnitude weight of each output is positive), a
+        contiguous (row-major) ``weight`` and a finiteness check of the solution."""
         idx = weight.abs().argmax(0)
-        weight = weight * weight.gather(0, idx.unsqueeze(0)).sign()
+        # contiguous: triangular solves return column-major results, and a transposed weight
+        # would make the forward's float32 rounding depend on the batch size (BLAS paths)
+        weight = (weight * weight.gather(0, idx.unsqueeze(0)).sign()).contiguous()
         if not (bool(torch.isfinite(weight).all()) and bool(torch.isfinite(delta).all())):
             raise ValueError(f"SFA: solution is not finite (input dim {dim}, {n} samples)")
         return weight, delta
