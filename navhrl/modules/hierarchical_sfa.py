@@ -24,7 +24,7 @@ from navhrl.modules.sfa import SFA, as_features, check_finite
 __all__ = ["HierarchicalSFA", "LayerSpec", "RATLAB_LAYERS"]
 
 EXPAND_SLICE = 2048  # positions per slice of the forward's expansion (fits the CPU's L2 cache)
-FEATURE_MAJOR_MIN_POSITIONS = 256  # from this many positions on, the forward is feature-major
+FEATURE_MAJOR_MIN_POSITIONS = 1024  # from this many positions on, the forward is feature-major
 
 # RatLab's default network, all pairs as (width, height).
 RATLAB_LAYERS: tuple[dict[str, Any], ...] = (
