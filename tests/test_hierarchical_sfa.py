@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+import navhrl.modules.hierarchical_sfa as hsfa
 from navhrl.modules import HierarchicalSFA, LayerSpec, QuadraticExpansion
 
 F64 = torch.float64
@@ -97,6 +98,24 @@ def test_default_ratlab_geometry_shapes() -> None:
     assert hd.layer_shapes()[-1] == (1, 1, 50) and hd.ica is None
 
 
+def test_layer_forward_equals_patches_then_node(monkeypatch) -> None:
+    """The fast forward (conv2d first SFA, sliced feature-major expansion) is the node
+    ``sfa2(expand(sfa1(patch)))`` applied to every patch, on every layer."""
+    monkeypatch.setattr(hsfa, "EXPAND_SLICE", 7)  # several slices, a ragged last one
+    monkeypatch.setattr(hsfa, "FEATURE_MAJOR_MIN_POSITIONS", 1)  # the batched path throughout
+    model = _randomize(HierarchicalSFA(**SMALL))
+    gen = torch.Generator().manual_seed(1)
+    grid = torch.rand(3, 8, 24, 3, generator=gen)
+    for layer in model.layers:
+        p = layer.patches(grid)
+        ref = layer.sfa2(QuadraticExpansion.reference(layer.sfa1(p)))
+        out = layer(grid)
+        torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+        grid = out
+    double = model.layers[0](torch.rand(2, 8, 24, 3, generator=gen, dtype=F64))
+    assert double.dtype == F64
+
+
 def test_geometry_is_validated() -> None:
     bad = [{"grid": (63, 9), "field": (10, 8), "stride": (4, 4)}, {"grid": 1, "field": (8, 2)}]
     msg = r"\(63 - 1\) \* 4 \+ 10 = 258, expected the input width 320"
@@ -177,6 +196,15 @@ def test_seeded_and_chunking_invariant(frames: torch.Tensor) -> None:
     one = HierarchicalSFA(**{**cfg, "chunk_size": 1000}).fit(frames[:200])
     many = HierarchicalSFA(**{**cfg, "chunk_size": 7}).fit(frames[:200])
     torch.testing.assert_close(many(frames), one(frames), atol=2e-3, rtol=1e-3)
+
+
+def test_cached_layer_outputs_equal_recomputing_them(frames: torch.Tensor) -> None:
+    """Training on kept layer outputs (the default) equals rerunning the layers below."""
+    seqs = [frames[:120], frames[120:200]]
+    cached = HierarchicalSFA(**SMALL).fit(seqs)
+    rerun = HierarchicalSFA(**{**SMALL, "cache_outputs": False}).fit(seqs)
+    assert cached.cache_outputs and not rerun.cache_outputs
+    assert torch.equal(cached(frames), rerun(frames))
 
 
 def test_fit_on_list_of_sequences(frames: torch.Tensor) -> None:

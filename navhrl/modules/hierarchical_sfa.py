@@ -14,13 +14,17 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from navhrl.modules.ica import ICA
 from navhrl.modules.quadratic import QuadraticExpansion
-from navhrl.modules.sfa import SFA, check_finite
+from navhrl.modules.sfa import SFA, as_features, check_finite
 
 __all__ = ["HierarchicalSFA", "LayerSpec", "RATLAB_LAYERS"]
+
+EXPAND_SLICE = 2048  # positions per slice of the forward's expansion (fits the CPU's L2 cache)
+FEATURE_MAJOR_MIN_POSITIONS = 1024  # from this many positions on, the forward is feature-major
 
 # RatLab's default network, all pairs as (width, height).
 RATLAB_LAYERS: tuple[dict[str, Any], ...] = (
@@ -121,15 +125,62 @@ class _SFALayer(nn.Module):
         return p.permute(0, 1, 2, 4, 5, 3).reshape(*p.shape[:3], -1)
 
     def expanded(self, p: Tensor, noise: tuple[float, torch.Generator] | None = None) -> Tensor:
-        q = self.expand(self.sfa1(p))
-        if noise is not None and noise[0] > 0:
-            q = q + math.sqrt(noise[0]) * torch.randn(
-                q.shape, generator=noise[1], device=q.device, dtype=q.dtype
-            )
-        return q
+        """Quadratic expansion of the first SFA's outputs, plus the training noise if given.
+
+        With noise the result is the (contiguous, row-major) noise buffer, updated in place
+        slice by slice from the feature-major expansion: the same values as
+        ``q + std * randn(q.shape)`` without the temporaries or a full-size transposed read.
+        """
+        if noise is None or noise[0] <= 0:
+            return self.expand(self.sfa1(p))
+        z = self.sfa1(p)
+        shape = (*z.shape[:-1], self.expand.output_dim)
+        noisy = torch.randn(shape, generator=noise[1], device=z.device, dtype=z.dtype)
+        noisy.mul_(math.sqrt(noise[0]))
+        rows, zt = noisy.view(-1, shape[-1]), z.reshape(-1, z.shape[-1]).T.contiguous()
+        buf = zt.new_empty(shape[-1], min(EXPAND_SLICE, zt.shape[1]))
+        for lo in range(0, zt.shape[1], EXPAND_SLICE):
+            hi = min(lo + EXPAND_SLICE, zt.shape[1])
+            rows[lo:hi].add_(self.expand.feature_major(zt[:, lo:hi], buf[:, : hi - lo]).T)
+        return noisy
 
     def forward(self, grid: Tensor) -> Tensor:
-        return self.sfa2(self.expanded(self.patches(grid)))
+        """``[B, H, W, C]`` -> ``[B, grid_h, grid_w, out]``: ``sfa2(expand(sfa1(patch)))`` at
+        every position (the noise-free node), computed feature-major.
+
+        From ``FEATURE_MAJOR_MIN_POSITIONS`` positions on (a batch of frames in layer 1), the
+        first SFA is a strided convolution (no patch copies), the expansion and the second SFA
+        run on slices of ``EXPAND_SLICE`` positions so the expansion stays in cache, and
+        ``W2^T @ Q^T`` has the wide output a BLAS is fast at; the result is a transposed view.
+        Fewer positions (a single image, the upper layers) take the plain patch path, which
+        has less per-call overhead.
+        """
+        (gw, gh), batch = self.geo.spec.grid, grid.shape[0]
+        if batch * gw * gh < FEATURE_MAJOR_MIN_POSITIONS:
+            return self.sfa2(self.expanded(self.patches(grid)))
+        zt = self.sfa1_feature_major(grid)  # [sfa_dim, B * gh * gw]
+        weight, bias = self.sfa2._affine(zt.dtype)
+        yt = zt.new_empty(weight.shape[1], zt.shape[1])
+        buf = zt.new_empty(self.expand.output_dim, min(EXPAND_SLICE, zt.shape[1]))
+        for lo in range(0, zt.shape[1], EXPAND_SLICE):
+            hi = min(lo + EXPAND_SLICE, zt.shape[1])
+            q = self.expand.feature_major(zt[:, lo:hi], buf[:, : hi - lo])
+            torch.addmm(bias[:, None], weight.T, q, out=yt[:, lo:hi])
+        return yt.T.reshape(batch, gh, gw, yt.shape[0])
+
+    def sfa1_feature_major(self, grid: Tensor) -> Tensor:
+        """The first SFA at every position, ``[sfa_dim, B * gh * gw]``.
+
+        A strided conv2d of the grid with the node's weights (patch features in (row, column,
+        channel) order): no patch copies.
+        """
+        grid = as_features(grid, self.geo.in_channels, "HierarchicalSFA layer")
+        weight, bias = self.sfa1._affine(grid.dtype)
+        (fw, fh), (sw, sh) = self.geo.spec.field, self.geo.spec.stride
+        kernel = weight.T.reshape(-1, fh, fw, grid.shape[-1]).permute(0, 3, 1, 2)
+        z = F.conv2d(grid.permute(0, 3, 1, 2), kernel.contiguous(), bias, stride=(sh, sw))
+        # [out, B, gh, gw] -> [out, N], contiguous (the conv may return channels-last)
+        return z.transpose(0, 1).reshape(z.shape[1], -1).contiguous()
 
 
 class HierarchicalSFA(nn.Module):
@@ -143,11 +194,18 @@ class HierarchicalSFA(nn.Module):
     then its second SFA on the noisy quadratic expansion. The node of a layer is trained on the
     patches of all positions pooled, each position being its own time series (time differences
     along time at a fixed position), so all positions share one parameter set. Frames are
-    streamed in chunks of ``chunk_size`` through the layers below (deterministic, no noise),
-    so memory does not grow with the number of frames. The Gaussian noise (variance
+    streamed in chunks of ``chunk_size`` through the layers below (deterministic, no noise);
+    each SFA accumulates its float64 statistics chunk by chunk. The Gaussian noise (variance
     ``noise_var``) is added only to the training input of the second SFA of the node being
     trained, drawn from a ``torch.Generator`` seeded with ``seed``; the forward pass is
     deterministic. Finally the ICA is fitted on the top-layer outputs of all frames.
+
+    With ``cache_outputs`` (the default) each trained layer's outputs for all frames are kept
+    (float32, on the module's device; 71 KiB per frame after RatLab's layer 1, about twice the
+    uint8 frames) and the next layer trains on them, so every layer's forward runs once per
+    frame instead of once per later pass. Without it memory does not grow with the number of
+    frames beyond the frames themselves, and the layers below are rerun for every pass. The
+    two give identical results.
 
     Args:
         output_dim: number of cells (outputs of the top SFA node and of the ICA).
@@ -160,6 +218,7 @@ class HierarchicalSFA(nn.Module):
         chunk_size: frames per chunk when streaming training data.
         forward_chunk: frames per chunk in the forward pass (bounds memory, keeps caches warm).
         seed: seed for the training noise and the ICA initialisation.
+        cache_outputs: keep each trained layer's outputs for the next layer's training.
     """
 
     def __init__(
@@ -172,8 +231,9 @@ class HierarchicalSFA(nn.Module):
         ica: Mapping[str, Any] | None = None,
         rank_tol: float = 1e-8,
         chunk_size: int = 64,
-        forward_chunk: int = 16,
+        forward_chunk: int = 32,
         seed: int = 0,
+        cache_outputs: bool = True,
     ) -> None:
         super().__init__()
         if len(image_shape) != 3 or min(image_shape) < 1:
@@ -186,6 +246,7 @@ class HierarchicalSFA(nn.Module):
         self.image_shape = tuple(int(s) for s in image_shape)
         self.chunk_size = int(chunk_size)
         self.forward_chunk = int(forward_chunk)
+        self.cache_outputs = bool(cache_outputs)
         self.seed = int(seed)
         specs = [LayerSpec.from_any(s) for s in (RATLAB_LAYERS if layers is None else layers)]
         if not specs:
@@ -241,29 +302,48 @@ class HierarchicalSFA(nn.Module):
     def device(self) -> torch.device:
         return self.layers[0].sfa1.weight.device
 
-    def _run(self, grid: Tensor, n_layers: int) -> Tensor:
-        for layer in self.layers[:n_layers]:
+    def _run(self, grid: Tensor, start: int, stop: int) -> Tensor:
+        for layer in self.layers[start:stop]:
             grid = layer(grid)
         return grid
 
     # --------------------------------------------------------------- training
-    def _chunks(self, seqs: list[Tensor], n_layers: int) -> Iterator[tuple[Tensor, bool]]:
-        """Yield (input grid of layer ``n_layers``, starts-a-new-sequence) per chunk."""
+    def _chunks(self, seqs: list[Tensor], level: int, stop: int) -> Iterator[tuple[Tensor, bool]]:
+        """Yield (input grid of layer ``stop``, starts-a-new-sequence) per chunk of ``seqs``.
+
+        ``seqs`` are inputs of layer ``level`` (the frames for ``level = 0``); the chunks are
+        run through layers ``level .. stop - 1``.
+        """
         for seq in seqs:
             for start in range(0, seq.shape[0], self.chunk_size):
-                chunk = seq[start : start + self.chunk_size].to(self.device)
-                frames = self._to_float(chunk)
-                check_finite(frames, "HierarchicalSFA.fit")
-                yield self._run(frames, n_layers), start == 0
+                grid = seq[start : start + self.chunk_size].to(self.device)
+                if level == 0:
+                    grid = self._to_float(grid)
+                yield self._run(grid, level, stop), start == 0
 
-    def _fit_layer(self, i: int, seqs: list[Tensor], gen: torch.Generator) -> None:
+    def _outputs(self, seqs: list[Tensor], level: int, stop: int) -> list[Tensor]:
+        """Inputs of layer ``stop`` for all frames, ``[T, grid_h, grid_w, C]`` per sequence."""
+        geo = self.geometry[stop - 1]
+        shape = (geo.spec.grid[1], geo.spec.grid[0], geo.output_dim)
+        outs = []
+        for seq in seqs:
+            out = torch.empty(seq.shape[0], *shape, device=self.device)
+            row = 0
+            for grid, _ in self._chunks([seq], level, stop):
+                out[row : row + grid.shape[0]] = grid
+                row += grid.shape[0]
+            outs.append(out)
+        return outs
+
+    def _fit_layer(self, i: int, seqs: list[Tensor], level: int, gen: torch.Generator) -> None:
+        """Train layer ``i``'s node (first SFA, then second SFA on the noisy expansion)."""
         layer = self.layers[i]
         noise = (layer.geo.noise_var, gen)
-        for grid, new in self._chunks(seqs, i):
+        for grid, new in self._chunks(seqs, level, i):
             p = layer.patches(grid)  # [Tc, gh, gw, d]: each position its own sequence
             layer.sfa1.partial_fit(p.reshape(p.shape[0], -1, p.shape[-1]), new_sequence=new)
         layer.sfa1.finalize()
-        for grid, new in self._chunks(seqs, i):
+        for grid, new in self._chunks(seqs, level, i):
             q = layer.expanded(layer.patches(grid), noise)
             layer.sfa2.partial_fit(q.reshape(q.shape[0], -1, q.shape[-1]), new_sequence=new)
         layer.sfa2.finalize()
@@ -279,6 +359,7 @@ class HierarchicalSFA(nn.Module):
                     f"HierarchicalSFA.fit: sequence {j} must be [T >= 2, H, W, C], "
                     f"got {tuple(seq.shape)}"
                 )
+            check_finite(seq, f"HierarchicalSFA.fit: sequence {j}")
         return seqs
 
     @torch.no_grad()
@@ -287,12 +368,14 @@ class HierarchicalSFA(nn.Module):
 
         Frames may stay on the CPU (e.g. ``uint8``); chunks are moved to the module's device.
         """
-        seqs = self._as_sequences(frames)
+        seqs, level = self._as_sequences(frames), 0
         gen = torch.Generator(device=self.device).manual_seed(self.seed)
         for i in range(len(self.layers)):
-            self._fit_layer(i, seqs, gen)
+            self._fit_layer(i, seqs, level, gen)
+            if self.cache_outputs:
+                seqs, level = self._outputs(seqs, level, i + 1), i + 1
         if self.ica is not None:
-            tops = self._chunks(seqs, len(self.layers))
+            tops = self._chunks(seqs, level, len(self.layers))
             self.ica.fit(torch.cat([grid.reshape(grid.shape[0], -1) for grid, _ in tops]))
         return self
 
@@ -321,7 +404,7 @@ class HierarchicalSFA(nn.Module):
         flat, lead = self._prepare(x)
         outs = []
         for chunk in flat.split(self.forward_chunk):
-            y = self._run(self._to_float(chunk), len(self.layers))
+            y = self._run(self._to_float(chunk), 0, len(self.layers))
             y = y.reshape(chunk.shape[0], self.top_dim)
             outs.append(self.ica(y) if self.ica is not None else y)
         y = torch.cat(outs) if len(outs) != 1 else outs[0]

@@ -13,6 +13,10 @@ __all__ = ["SFA"]
 
 _F64 = torch.float64
 
+PIECE_BYTES = 8 << 20  # float64 bytes per time slice of a chunk (cache-sized copies) ...
+PIECE_MIN_ROWS = 1024  # ... but enough rows per slice for efficient Gram products
+GRAM_BLOCK = 140  # column block of add_gram's upper-triangle products (tuned on CPU, float64)
+
 
 def _as_tensor(x: Any, name: str) -> Tensor:
     if not isinstance(x, Tensor):
@@ -28,6 +32,13 @@ def check_finite(x: Tensor, name: str) -> None:
     if x.is_floating_point() and not bool(torch.isfinite(x).all()):
         n_bad = int((~torch.isfinite(x)).sum())
         raise ValueError(f"{name}: input contains {n_bad} NaN/inf values (shape {tuple(x.shape)})")
+
+
+def check_finite_fast(x: Tensor, name: str) -> None:
+    """:func:`check_finite` at the cost of one sum: only a non-finite sum (NaN/inf somewhere,
+    or an overflow) triggers the full element-wise check."""
+    if x.is_floating_point() and not bool(torch.isfinite(x.sum())):
+        check_finite(x, name)
 
 
 def as_features(x: Tensor, dim: int, name: str) -> Tensor:
@@ -57,6 +68,39 @@ def load_resizable_buffers(
         new = state_dict[key].shape
         if len(new) == old.ndim and all(o in (0, n) for o, n in zip(old.shape, new, strict=True)):
             module._buffers[name] = old.new_empty(new)
+
+
+def slice_steps(seqs: int, dim: int) -> int:
+    """Time steps per slice of a ``[T, seqs, dim]`` chunk in :meth:`SFA.partial_fit`."""
+    return max(1, PIECE_BYTES // (8 * seqs * dim), -(-PIECE_MIN_ROWS // seqs))
+
+
+def gram_block_edges(dim: int, block: int | None = None) -> list[int]:
+    """Column block boundaries :func:`add_gram` uses for ``dim`` features (``[0, dim]``: one
+    full product); ``block`` defaults to ``GRAM_BLOCK``."""
+    n_blocks = max(1, round(dim / (GRAM_BLOCK if block is None else block)))
+    return [round(i * dim / n_blocks) for i in range(n_blocks + 1)]
+
+
+def add_gram(acc: Tensor, x: Tensor, block: int | None = None) -> None:
+    """``acc += x.T @ x`` on the upper triangle (and diagonal); the lower one is undefined.
+
+    The Gram matrix is symmetric, so only the column blocks ``i <= j`` are multiplied, one
+    ``addmm_`` per block row: with ``d / block`` blocks about ``(1 + block / d) / 2`` of the
+    full product's FLOPs (torch has no ``syrk``). Read the result with
+    :func:`symmetric_from_upper`. Inputs narrower than two blocks take one full product.
+    """
+    edges = gram_block_edges(x.shape[-1], block)
+    if len(edges) == 2:
+        acc.addmm_(x.T, x)
+        return
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        acc[lo:hi, lo:].addmm_(x[:, lo:hi].T, x[:, lo:])
+
+
+def symmetric_from_upper(a: Tensor) -> Tensor:
+    """The symmetric matrix whose upper triangle (with the diagonal) is that of ``a``."""
+    return torch.triu(a) + torch.triu(a, 1).T
 
 
 class SFA(nn.Module):
@@ -133,8 +177,10 @@ class SFA(nn.Module):
         self._dim: int | None = None
         self._shift: Tensor | None = None  # first chunk's mean: shifted sums for precision
         self._sum: Tensor | None = None  # sum of (x - shift)
-        self._outer: Tensor | None = None  # sum of (x - shift)(x - shift)^T
-        self._dsum: Tensor | None = None  # sum of dx dx^T (not centred)
+        # Gram sums, upper triangle only (see add_gram): sum (x - shift)(x - shift)^T and
+        # sum dx dx^T (not centred).
+        self._outer: Tensor | None = None
+        self._dsum: Tensor | None = None
         self._n = 0
         self._n_diff = 0
         self._last: Tensor | None = None  # last row(s) of the open sequence, [S, D]
@@ -164,13 +210,14 @@ class SFA(nn.Module):
         if not seqs:
             raise ValueError("SFA.fit: got an empty list of sequences")
         for i, seq in enumerate(seqs):
-            seq = self._check_chunk(seq, f"SFA.fit: sequence {i}")
+            name = f"SFA.fit: sequence {i}"
+            seq = self._check_chunk(seq, name)
             if seq.shape[0] < 2:
                 raise ValueError(
                     f"SFA.fit: sequence {i} has length {seq.shape[0]}; "
                     "need at least 2 time steps to take a time difference"
                 )
-            self._accumulate(seq, new_sequence=True)
+            self._accumulate(seq, True)
         return self.finalize()
 
     def partial_fit(self, x: Tensor | Sequence[Tensor], new_sequence: bool = False) -> SFA:
@@ -184,7 +231,8 @@ class SFA(nn.Module):
             if not x:
                 raise ValueError("SFA.partial_fit: got an empty list of sequences")
             for i, seq in enumerate(x):
-                self._accumulate(self._check_chunk(seq, f"SFA.partial_fit: sequence {i}"), True)
+                name = f"SFA.partial_fit: sequence {i}"
+                self._accumulate(self._check_chunk(seq, name), True)
             return self
         self._accumulate(self._check_chunk(x, "SFA.partial_fit"), new_sequence)
         return self
@@ -203,7 +251,7 @@ class SFA(nn.Module):
             raise ValueError(
                 f"{name}: feature dimension {x.shape[-1]} differs from earlier chunks ({dim})"
             )
-        check_finite(x, name)
+        check_finite_fast(x, name)
         return x
 
     def _close_sequence(self) -> None:
@@ -216,6 +264,8 @@ class SFA(nn.Module):
         self._open_len = 0
 
     def _accumulate(self, x: Tensor, new_sequence: bool) -> None:
+        """Add a chunk ``[T, D]`` or ``[T, S, D]`` (continuing the open sequence unless
+        ``new_sequence``) to the float64 statistics, in time slices of ~``PIECE_BYTES``."""
         if x.ndim == 2:
             x = x.unsqueeze(1)  # [T, 1, D]
         if self._last is not None and not new_sequence and self._last.shape[0] != x.shape[1]:
@@ -227,22 +277,28 @@ class SFA(nn.Module):
             self._close_sequence()
         if self._shift is None:
             self._init_accumulators(x)
-        xs = x.to(_F64, copy=True)
-        xs -= self._shift  # shifted data: one-pass covariance without cancellation
-        flat = xs.reshape(-1, xs.shape[-1])
-        self._sum += flat.sum(0)
-        self._outer += flat.T @ flat
-        self._n += flat.shape[0]
-        if xs.shape[0] > 1:
-            dx = (xs[1:] - xs[:-1]).reshape(-1, xs.shape[-1])
-            self._dsum += dx.T @ dx
-            self._n_diff += dx.shape[0]
-        if self._last is not None:  # difference across the chunk boundary
-            bridge = xs[0] - self._last
-            self._dsum += bridge.T @ bridge
-            self._n_diff += bridge.shape[0]
-        self._last = xs[-1].clone()
-        self._open_len += xs.shape[0]
+        # slices small enough for the float64 copies to stay in cache
+        for piece in x.split(slice_steps(x.shape[1], x.shape[2])):
+            self._accumulate_piece(piece)
+
+    def _accumulate_piece(self, x: Tensor) -> None:
+        """Statistics of one time slice ``[t, S, D]`` of the open sequence."""
+        t, seqs, dim = x.shape
+        bridged = self._last is not None  # the open sequence's last row goes first
+        buf = torch.empty(t + bridged, seqs, dim, dtype=_F64, device=x.device)
+        xs = buf[bridged:]
+        torch.sub(x, self._shift, out=xs)  # one pass: cast to float64, shift for precision
+        if bridged:
+            buf[0] = self._last
+        self._sum += xs.view(-1, dim).sum(0)
+        add_gram(self._outer, xs.view(-1, dim))
+        self._n += t * seqs
+        if buf.shape[0] > 1:  # differences along time, across the slice boundary too
+            dx = torch.sub(buf[1:], buf[:-1])
+            add_gram(self._dsum, dx.view(-1, dim))
+            self._n_diff += dx.shape[0] * seqs
+        self._last = buf[-1].clone()
+        self._open_len += t
 
     def _init_accumulators(self, x: Tensor) -> None:
         dim = x.shape[-1]
@@ -261,8 +317,8 @@ class SFA(nn.Module):
             raise ValueError("SFA.finalize: no time differences (all sequences had length 1)")
         n, dim = self._n, self._dim
         mu = self._sum / n
-        cov = self._outer / n - torch.outer(mu, mu)
-        dcov = self._dsum / self._n_diff
+        cov = symmetric_from_upper(self._outer) / n - torch.outer(mu, mu)
+        dcov = symmetric_from_upper(self._dsum) / self._n_diff
         mean = self._shift + mu
         weight, delta = self._solve(cov, dcov, n, dim)
         dev = self.weight.device
@@ -274,7 +330,16 @@ class SFA(nn.Module):
         return self
 
     def _solve(self, cov: Tensor, dcov: Tensor, n: int, dim: int) -> tuple[Tensor, Tensor]:
-        cov = 0.5 * (cov + cov.T)
+        """The generalized eigenproblem ``dcov w = delta cov w`` (Eq. 1), slowest first.
+
+        Full-rank input (every covariance eigenvalue above ``rank_tol`` x the largest) is
+        whitened with a Cholesky factor (:meth:`_solve_full_rank`); otherwise, or if that
+        fails, with the eigenvectors of ``cov``, dropping the near-null directions.
+        """
+        solved = self._solve_full_rank(cov, dcov, dim)
+        if solved is not None:
+            self.n_dropped = 0
+            return self._finish(*solved, n, dim)
         try:
             evals, evecs = torch.linalg.eigh(cov)
         except RuntimeError as err:  # torch.linalg.LinAlgError subclasses RuntimeError
@@ -305,16 +370,50 @@ class SFA(nn.Module):
             )
         whiten = evecs[:, keep] / evals[keep].sqrt()  # [D, k]
         dcov_w = whiten.T @ dcov @ whiten
-        dcov_w = 0.5 * (dcov_w + dcov_w.T)
+        delta, rot = self._slowest(dcov_w)
+        return self._finish(whiten @ rot, delta, n, dim)
+
+    def _solve_full_rank(self, cov: Tensor, dcov: Tensor, dim: int) -> tuple[Tensor, Tensor] | None:
+        """``(weight, delta)`` via ``cov = L L^T``: ``eigh(L^-1 dcov L^-T) = (delta, R)``,
+        ``weight = L^-T R``; ``None`` if some direction would be dropped or ``cov`` is not
+        numerically positive definite.
+
+        The same solution as eigenvector whitening (``W^T cov W = I``, ``W^T dcov W`` diagonal)
+        with one ``eigvalsh`` (for the rank test), a Cholesky factor and two triangular solves
+        in place of an ``eigh`` and two products: a third less work for RatLab's 2688-D node.
+        """
+        if dim < self.output_dim:
+            return None
         try:
-            delta, rot = torch.linalg.eigh(dcov_w)
+            evals = torch.linalg.eigvalsh(cov)
+        except RuntimeError:
+            return None
+        top = float(evals[-1])
+        if not (top > 0.0 and float(evals[0]) > self.rank_tol * top):
+            return None
+        chol, info = torch.linalg.cholesky_ex(cov)
+        if int(info) != 0:
+            return None
+        half = torch.linalg.solve_triangular(chol, dcov, upper=False)  # L^-1 dcov
+        dcov_w = torch.linalg.solve_triangular(chol, half.T, upper=False)  # L^-1 dcov L^-T
+        delta, rot = self._slowest(dcov_w)
+        return torch.linalg.solve_triangular(chol.T, rot, upper=True), delta
+
+    def _slowest(self, dcov_w: Tensor) -> tuple[Tensor, Tensor]:
+        """The ``output_dim`` smallest eigenpairs ``(delta, R)`` of the whitened ``dcov``."""
+        try:
+            delta, rot = torch.linalg.eigh(0.5 * (dcov_w + dcov_w.T))
         except RuntimeError as err:
             raise ValueError("SFA: eigendecomposition of the whitened derivative failed") from err
-        weight = whiten @ rot[:, : self.output_dim]
-        delta = delta[: self.output_dim].clamp_min(0.0)
-        # Deterministic sign: the largest-magnitude weight of each output is positive.
+        return delta[: self.output_dim].clamp_min(0.0), rot[:, : self.output_dim]
+
+    def _finish(self, weight: Tensor, delta: Tensor, n: int, dim: int) -> tuple[Tensor, Tensor]:
+        """Deterministic signs (the largest-magnitude weight of each output is positive), a
+        contiguous (row-major) ``weight`` and a finiteness check of the solution."""
         idx = weight.abs().argmax(0)
-        weight = weight * weight.gather(0, idx.unsqueeze(0)).sign()
+        # contiguous: triangular solves return column-major results, and a transposed weight
+        # would make the forward's float32 rounding depend on the batch size (BLAS paths)
+        weight = (weight * weight.gather(0, idx.unsqueeze(0)).sign()).contiguous()
         if not (bool(torch.isfinite(weight).all()) and bool(torch.isfinite(delta).all())):
             raise ValueError(f"SFA: solution is not finite (input dim {dim}, {n} samples)")
         return weight, delta
