@@ -9,6 +9,8 @@ robots, fewer but larger updates and a coarse step (0.5) keep it to seconds of t
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -22,6 +24,8 @@ from navhrl.modules import GWR, HierarchicalSFA
 from tests.nav_worlds import CORRIDOR, env_factory
 
 EPISODES = 400
+#: hindsight relabeling of the low level's steps (agent.hindsight; 0: off)
+HINDSIGHT = 1
 ENV = {"step_size": 0.5, "max_steps": 200, "target_radius": 1.5}
 #: a majority of these seeds must learn (a single seed passed or failed on numerically tiny
 #: changes elsewhere, e.g. in the renderer)
@@ -87,6 +91,13 @@ def _agent(kind: str, seed: int, episodes: int = EPISODES, learn: bool = True) -
     )
 
 
+def target_node(cache: PoseCodeCache, world: World) -> int:
+    """The target's PC-GWR node (the most frequent over the 8 headings), as the stage does."""
+    pos = torch.tensor([world.layout.target]).expand(8, 2)
+    _, nodes = cache.lookup(pos, torch.arange(8) * (math.pi / 4))
+    return int(torch.mode(nodes).values)
+
+
 def _train(setup, kind: str, seed: int, learn: bool = True) -> tuple[NavigationTrainer, list]:
     world, cache, gwr = setup
     threads = torch.get_num_threads()
@@ -96,7 +107,14 @@ def _train(setup, kind: str, seed: int, learn: bool = True) -> tuple[NavigationT
         make_env = env_factory(cache, gwr.n_nodes, world, **ENV)
         states = cache.cells[cache.free].reshape(-1, cache.n_cells)
         trainer = NavigationTrainer(
-            cfg, make_env, cache.n_cells, gwr.n_nodes, gwr.weights, (states.mean(0), states.std(0))
+            cfg,
+            make_env,
+            cache.n_cells,
+            gwr.n_nodes,
+            gwr.weights,
+            (states.mean(0), states.std(0)),
+            hindsight=HINDSIGHT,
+            target_node=target_node(cache, world) if kind == "hrl" else None,
         )
         history = trainer.train()
     finally:
