@@ -116,6 +116,7 @@ class MapConfig:
     subsample: int = 2
     seed: int = 0
     normalise: str = "unit"
+    hd_frames: str = "all"
     gwr: GWRConfig = field(default_factory=GWRConfig)
 
 

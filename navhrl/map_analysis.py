@@ -19,6 +19,7 @@ __all__ = [
     "preferred_headings",
     "orientation_error",
     "edge_geometry",
+    "region_contact",
     "classical_mds",
 ]
 
@@ -60,6 +61,52 @@ def orientation_error(
     return diff.abs()
 
 
+def _blocked(a: torch.Tensor, b: torch.Tensor, world: World, samples: int) -> torch.Tensor:
+    """Whether the straight segments ``a[k] -> b[k]`` (``[E, 2]``) leave the free space."""
+    t = torch.linspace(0, 1, samples)[None, :, None]
+    line = a[:, None, :] + (b - a)[:, None, :] * t  # [E, samples, 2]
+    return ~world.is_free(line.reshape(-1, 2)).reshape(len(a), samples).all(-1)
+
+
+def region_contact(
+    edges: torch.Tensor, nodes: torch.Tensor, positions: torch.Tensor, world: World,
+    contact: float, samples: int = 50,
+) -> dict[str, float]:  # fmt: skip
+    """Do the *regions* (the positions each node wins) of an edge's two nodes meet?
+
+    For every edge the closest pair of positions, one won by each end, is found. ``touching``:
+    fraction of edges whose regions come within ``contact`` of each other (spatially adjacent
+    regions); ``touching_free``: ... and the segment between that pair stays in free space (the
+    robot can step from one region into the other). Unlike the centroid line of
+    :func:`edge_geometry`, this does not count an edge between two adjacent regions as crossing an
+    obstacle only because a region is non-convex or split by an obstacle (perceptual aliasing
+    moves its centroid).
+    """
+    if len(edges) == 0:
+        return {"touching": float("nan"), "touching_free": float("nan"), "gap_median": float("nan")}
+    pa, pb, gap = [], [], []
+    for i, j in edges.tolist():
+        xi, xj = positions[nodes == i], positions[nodes == j]
+        if len(xi) == 0 or len(xj) == 0:
+            gap.append(float("inf"))
+            pa.append(torch.zeros(2))
+            pb.append(torch.zeros(2))
+            continue
+        d = torch.cdist(xi, xj)
+        k = int(d.argmin())
+        gap.append(float(d.reshape(-1)[k]))
+        pa.append(xi[k // d.shape[1]])
+        pb.append(xj[k % d.shape[1]])
+    g = torch.tensor(gap)
+    touch = g <= contact
+    free = ~_blocked(torch.stack(pa), torch.stack(pb), world, samples)
+    return {
+        "touching": float(touch.float().mean()),
+        "touching_free": float((touch & free).float().mean()),
+        "gap_median": float(g.median()),
+    }
+
+
 def edge_geometry(
     edges: torch.Tensor, centroid: torch.Tensor, world: World, samples: int = 200
 ) -> dict[str, float]:
@@ -70,6 +117,7 @@ def edge_geometry(
     to the mean distance of each node's centroid to its nearest other centroid (edges between
     spatially adjacent regions are about as long as the nearest-neighbour distance).
     ``adjacent``: fraction of edges that join each node to one of its 4 spatially nearest nodes.
+    See :func:`region_contact` for a test on the regions themselves rather than their centroids.
     """
     ok = torch.isfinite(centroid).all(-1)
     valid = ok[edges[:, 0]] & ok[edges[:, 1]] if len(edges) else torch.zeros(0, dtype=torch.bool)
@@ -77,10 +125,8 @@ def edge_geometry(
     if len(e) == 0:
         return {"edges": 0, "through_obstacle": float("nan"), "mean_length": float("nan"),
                 "mean_nearest": float("nan"), "adjacent": float("nan")}  # fmt: skip
-    t = torch.linspace(0, 1, samples)[None, :, None]
-    a, b = centroid[e[:, 0]][:, None, :], centroid[e[:, 1]][:, None, :]
-    line = a + (b - a) * t  # [E, samples, 2]
-    blocked = ~world.is_free(line.reshape(-1, 2)).reshape(len(e), samples).all(-1)
+    a, b = centroid[e[:, 0]], centroid[e[:, 1]]
+    blocked = _blocked(a, b, world, samples)
     c = centroid[ok]
     dist = torch.cdist(c, c)
     dist.fill_diagonal_(float("inf"))

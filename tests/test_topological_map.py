@@ -8,6 +8,14 @@ import pytest
 import torch
 
 from navhrl.checkpoints import load_module, save_module
+from navhrl.envs.layouts import Layout
+from navhrl.envs.world import World
+from navhrl.map_analysis import (
+    edge_geometry,
+    orientation_error,
+    preferred_headings,
+    region_contact,
+)
 from navhrl.modules import TopologicalMap
 
 
@@ -57,3 +65,60 @@ def test_errors() -> None:
         m(torch.zeros(3, 7))
     with pytest.raises(ValueError, match=r"need cell activities \[N >= 2, D\]"):
         TopologicalMap.fit_to_size(torch.zeros(1, 4), 6)
+
+
+def test_hd_ring_orientation_known_answer() -> None:
+    """36-node HD-GWR on a known ring (Section 5.3): preferred headings ~10 deg apart, and the
+    best node's preferred heading gives fresh headings to within the 10 deg grid (median <= 5)."""
+    cells, heading = _ring_cells(4000, dim=20, seed=0)
+    m = TopologicalMap.fit_to_size(cells, 36, "unit", max_epochs=5, max_fits=80)
+    pref = preferred_headings(m(cells), heading, m.n_nodes)
+    # a few nodes inserted early between far-apart nodes may stay inside the ring, winning nothing
+    live = pref[torch.isfinite(pref)]
+    assert m.n_nodes == 36 and len(live) >= 30
+    ring = torch.remainder(live, 2 * math.pi).sort().values
+    gaps = torch.rad2deg(torch.diff(ring, append=ring[:1] + 2 * math.pi))
+    assert float(gaps.max()) < 25.0 and float(gaps.median()) > 5.0
+    fresh, true = _ring_cells(2000, dim=20, seed=1)
+    err = torch.rad2deg(orientation_error(m(fresh), true, pref))
+    assert float(err.median()) <= 5.0
+
+
+def test_preferred_heading_is_the_circular_mean_across_zero() -> None:
+    nodes = torch.tensor([0, 0, 1, 1, 1])
+    headings = torch.deg2rad(torch.tensor([350.0, 10.0, 80.0, 90.0, 100.0]))
+    pref = torch.rad2deg(preferred_headings(nodes, headings, 3))
+    assert abs(float(pref[0])) < 1e-4 and abs(float(pref[1]) - 90.0) < 1e-4
+    assert bool(pref[2].isnan())
+    err = torch.rad2deg(
+        orientation_error(
+            torch.tensor([0]), torch.deg2rad(torch.tensor([355.0])), torch.deg2rad(pref)
+        )
+    )
+    assert abs(float(err[0]) - 5.0) < 1e-4
+
+
+def test_region_contact_sees_adjacent_regions_that_centroids_miss() -> None:
+    """Node 0 wins an L-shaped region wrapped around a box, node 1 the strip next to it: the
+    centroid line of the edge crosses the box, but the regions touch in free space; node 2 is
+    far away, so its edge to node 0 joins regions that never meet."""
+    world = World(
+        Layout(
+            "box",
+            ((0, 0), (20, 0), (20, 20), (0, 20)),
+            boxes=((5, 5, 15, 15),),
+            start=(2, 2),
+            target=(18, 18),
+        )
+    )
+    left = torch.stack([torch.full((11,), 2.0), torch.linspace(2, 18, 11)], 1)
+    top = torch.stack([torch.linspace(2, 18, 11), torch.full((11,), 18.0)], 1)
+    right = torch.stack([torch.full((11,), 17.0), torch.linspace(7, 17, 11)], 1)
+    far = torch.tensor([[18.0, 2.0]])
+    positions = torch.cat([left, top, right, far])
+    nodes = torch.cat([torch.zeros(22), torch.ones(11), torch.full((1,), 2)]).long()
+    edges = torch.tensor([[0, 1], [0, 2]])
+    centroid = torch.stack([positions[nodes == k].mean(0) for k in range(3)])
+    assert edge_geometry(edges[:1], centroid, world)["through_obstacle"] == 1.0
+    contact = region_contact(edges, nodes, positions, world, contact=1.5)
+    assert contact["touching"] == 0.5 and contact["touching_free"] == 0.5

@@ -6,6 +6,11 @@ subsample: 2               # feed every n-th exploration frame (consecutive fram
 seed: 0                    # GWR initial nodes and sample order
 normalise: unit            # cells -> GWR input: none | zscore | unit (z-score, then unit length;
                            # tames the heavy-tailed ICA outputs: HD error 37 -> 13 deg, see issue 4)
+hd_frames: all             # HD-GWR training frames: all (turning + forward, as the PC-GWR: each turn
+                           # sweeps 180-360 deg on the spot, so every place is seen at all headings)
+                           # or forward (the HD network's forward runs: headings uneven, 228-459
+                           # frames per 30 deg at paper scale). Validation split of the training
+                           # frames, median error: laptop 23 -> 15 deg, paper 13.6 -> 13.4 deg
 # GWR constants (Marsland et al. 2002; Section 3.3). a_T is chosen by the size search.
 gwr:
   h_T: 0.1                 # firing threshold: insert only at well-trained (habituated) winners

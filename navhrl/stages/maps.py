@@ -21,6 +21,7 @@ from navhrl.map_analysis import (
     node_regions,
     orientation_error,
     preferred_headings,
+    region_contact,
 )
 from navhrl.modules import TopologicalMap
 from navhrl.stages.cells import trained_encoders
@@ -33,24 +34,36 @@ __all__ = ["maps_stage", "trained_maps"]
 log = logging.getLogger(__name__)
 
 
+HD_FRAMES = ("forward", "all")
+
+
+def _frames(splits: dict, names: tuple[str, ...], step: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every ``step``-th frame and pose of the named exploration splits, concatenated."""
+    parts = [splits[k] for k in names if k in splits]
+    pixels = torch.cat([td["pixels"][::step] for td in parts])
+    return pixels, torch.cat([td["pose"][::step] for td in parts])
+
+
 def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tensor]:
-    """Cell activities along the exploration trajectories (cached): PC-GWR learns from the place
-    cells of all exploration frames, HD-GWR from the HD cells of the forward runs (all headings)."""
+    """Cell activities along the exploration trajectories (cached). PC-GWR learns from the place
+    cells of all exploration frames; HD-GWR from the HD cells of ``map.hd_frames``: ``forward``
+    (the HD network's own forward runs) or ``all`` (turning + forward: every turn sweeps 180-360
+    deg on the spot, so all headings are seen at every place, Section 5.3)."""
     path = folder / "map_data.safetensors"
     if path.is_file():
         return load_file(str(path))
+    if cfg.map.hd_frames not in HD_FRAMES:
+        raise ValueError(f"map.hd_frames must be one of {HD_FRAMES}, got {cfg.map.hd_frames!r}")
     splits, _, _ = exploration_dataset(cfg)
     step = int(cfg.map.subsample)
-    trajectory = [splits[k] for k in ("turning", "forward") if k in splits]
-    pixels = torch.cat([td["pixels"][::step] for td in trajectory])
-    pose = torch.cat([td["pose"][::step] for td in trajectory])
-    fwd = splits["forward"]
-    data = {
-        "pc_cells": encode_frames(nets["place_cells"], pixels),
-        "pc_pose": pose,
-        "hd_cells": encode_frames(nets["hd_cells"], fwd["pixels"][::step]),
-        "hd_pose": fwd["pose"][::step].clone(),
-    }
+    pixels, pose = _frames(splits, ("turning", "forward"), step)
+    pc_cells = encode_frames(nets["place_cells"], pixels)
+    if cfg.map.hd_frames == "all":
+        hd_cells, hd_pose = encode_frames(nets["hd_cells"], pixels), pose.clone()
+    else:
+        hd_pixels, hd_pose = _frames(splits, ("forward",), step)
+        hd_cells = encode_frames(nets["hd_cells"], hd_pixels)
+    data = {"pc_cells": pc_cells, "pc_pose": pose, "hd_cells": hd_cells, "hd_pose": hd_pose}
     folder.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     save_file({k: v.contiguous() for k, v in data.items()}, str(tmp))
@@ -118,6 +131,7 @@ def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     chance = (pos - data["pc_pose"][:, :2].mean(0)).norm(dim=-1)
     ori_err = torch.rad2deg(orientation_error(hd_test, heading, preferred))
     hd_edges = hd.edges
+    contact = float(cfg.explore.speed) * int(cfg.map.subsample)
     degree = torch.bincount(hd_edges.reshape(-1), minlength=hd.n_nodes)
     pref_gap = torch.rad2deg(
         orientation_error(hd_edges[:, 0], preferred[hd_edges[:, 1]], preferred)
@@ -131,11 +145,17 @@ def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             "localization_error_p90": float(loc_err.quantile(0.9)),
             "chance_error_median": float(chance.median()),
             "region_spread_median": float(regions["spread"].nanmedian()),
-            "edges": edge_geometry(pc.edges, regions["centroid"], world),
+            "edges": {
+                **edge_geometry(pc.edges, regions["centroid"], world),
+                # regions within one step of the (subsampled) exploration path of each other
+                **region_contact(pc.edges, train_nodes, data["pc_pose"][:, :2], world, contact),
+            },
         },
         "hd_gwr": {
             "nodes": hd.n_nodes,
             "a_T": hd.config()["a_T"],
+            "frames": cfg.map.hd_frames,
+            "training_samples": len(data["hd_cells"]),
             "orientation_error_deg_median": float(ori_err.nanmedian()),
             "orientation_error_deg_p90": float(ori_err.nanquantile(0.9)),
             "frames_at_nodes_without_preference": float(ori_err.isnan().float().mean()),
