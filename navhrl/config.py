@@ -118,6 +118,7 @@ class MapConfig:
     normalise: str = "unit"
     hd_frames: str = "all"
     gwr: GWRConfig = field(default_factory=GWRConfig)
+    hd_gwr: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -122,3 +123,23 @@ def test_region_contact_sees_adjacent_regions_that_centroids_miss() -> None:
     assert edge_geometry(edges[:1], centroid, world)["through_obstacle"] == 1.0
     contact = region_contact(edges, nodes, positions, world, contact=1.5)
     assert contact["touching"] == 0.5 and contact["touching_free"] == 0.5
+
+
+def test_hd_gwr_constants_override_only_the_hd_map() -> None:
+    from hydra import compose, initialize_config_dir
+
+    from navhrl.config import register_configs
+    from navhrl.stages.maps import gwr_constants
+
+    register_configs()
+    conf = str(Path(__file__).resolve().parents[1] / "conf")
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["map.hd_gwr.max_epochs=7"])
+        bad = compose(config_name="config", overrides=["+map.hd_gwr.eps_x=1"])
+    pc, hd = gwr_constants(cfg)
+    assert pc["max_epochs"] == cfg.map.gwr.max_epochs and hd["max_epochs"] == 7
+    assert {k: v for k, v in hd.items() if k != "max_epochs"} == {
+        k: v for k, v in pc.items() if k != "max_epochs"
+    }
+    with pytest.raises(ValueError, match="unknown GWR constants"):
+        gwr_constants(bad)

@@ -29,7 +29,7 @@ from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
 from navhrl.viz import save_figure
 from navhrl.viz_maps import figure7
 
-__all__ = ["maps_stage", "trained_maps"]
+__all__ = ["gwr_constants", "maps_stage", "trained_maps"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +71,17 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
     return data
 
 
+def gwr_constants(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+    """GWR constants of the PC-GWR (``map.gwr``) and of the HD-GWR (``map.gwr`` updated with
+    ``map.hd_gwr``), with the map seed."""
+    base = {**OmegaConf.to_container(cfg.map.gwr, resolve=True), "seed": int(cfg.map.seed)}
+    override = OmegaConf.to_container(cfg.map.hd_gwr, resolve=True)
+    unknown = sorted(set(override) - set(base))
+    if unknown:
+        raise ValueError(f"map.hd_gwr: unknown GWR constants {unknown}; known: {sorted(base)}")
+    return base, {**base, **override}
+
+
 def trained_maps(
     cfg: DictConfig,
 ) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor], Path]:
@@ -87,11 +98,11 @@ def _trained_maps(
     cfg: DictConfig, nets: dict, folder: Path
 ) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor]]:
     data = _map_data(cfg, nets, folder)
-    gwr_kwargs = {**OmegaConf.to_container(cfg.map.gwr, resolve=True), "seed": int(cfg.map.seed)}
+    pc_kwargs, hd_kwargs = gwr_constants(cfg)
     maps = {}
-    for name, cells, size in (
-        ("pc_gwr", data["pc_cells"], int(cfg.map.nodes)),
-        ("hd_gwr", data["hd_cells"], int(cfg.map.hd_nodes)),
+    for name, cells, size, gwr_kwargs in (
+        ("pc_gwr", data["pc_cells"], int(cfg.map.nodes), pc_kwargs),
+        ("hd_gwr", data["hd_cells"], int(cfg.map.hd_nodes), hd_kwargs),
     ):
         path = folder / f"{name}.safetensors"
         meta = {"kind": name, "n_nodes": size, "dim": int(cells.shape[-1])}
