@@ -134,7 +134,7 @@ def test_hd_gwr_constants_override_only_the_hd_map() -> None:
     register_configs()
     conf = str(Path(__file__).resolve().parents[1] / "conf")
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["map.hd_gwr.max_epochs=7"])
+        cfg = compose(config_name="config", overrides=["+map.hd_gwr.max_epochs=7"])
         bad = compose(config_name="config", overrides=["+map.hd_gwr.eps_x=1"])
     pc, hd = gwr_constants(cfg)
     assert pc["max_epochs"] == cfg.map.gwr.max_epochs and hd["max_epochs"] == 7

@@ -12,7 +12,8 @@ hd_frames: all             # HD-GWR training frames: all (turning + forward, as 
                            # frames per 30 deg at paper scale). Median error on a validation split
                            # of the training frames (forward / turning val frames, 3 seeds): laptop
                            # 23.1 / 18.0 -> 14.7 / 14.9 deg, paper 13.6 / 15.9 -> 13.4 / 15.7 deg;
-                           # held-out grid (paper): 14.7 -> 13.9 deg
+                           # held-out grid (paper, seeds 0/1/2): 14.7 / 15.1 / no 36-node map in
+                           # 40 fits -> 13.9 / 14.9 / 14.8 deg (more samples: the search is robust)
 # GWR constants (Marsland et al. 2002; Section 3.3). a_T is chosen by the size search.
 gwr:
   h_T: 0.1                 # firing threshold: insert only at well-trained (habituated) winners
@@ -26,9 +27,8 @@ gwr:
   a_max: 100               # edges older than this are removed
   max_epochs: 5            # passes over the data
   activity: paper          # exp(-||x - w|| / (2 delta^2)); see navhrl/modules/gwr.py
-# HD-GWR only: these constants replace those of `gwr` above (the PC-GWR keeps `gwr` as it is)
-hd_gwr:
-  max_epochs: 20           # train to convergence: at 5 epochs the HD-GWR's quantisation error still
-                           # falls ~1.3 %/epoch; the tol rule stops it after 8-9 epochs. Validation
-                           # split (forward / turning frames, 2 seeds): 13.3 / 15.8 -> 12.4 / 15.2 deg
-
+# HD-GWR only: GWR constants that replace those of `gwr` above (the PC-GWR keeps `gwr`), e.g.
+# {max_epochs: 20}. None by default: training the HD-GWR to convergence (max_epochs 20; the tol
+# rule stops it after 8-15 epochs) gave 13.3 / 15.8 -> 12.4 / 15.2 deg on the validation split
+# (2 seeds, within their spread) but no gain on the held-out grid (paper, seeds 0-2: 14.6 -> 14.9)
+hd_gwr: {}
