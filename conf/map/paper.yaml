@@ -30,5 +30,6 @@ gwr:
 # HD-GWR only: GWR constants that replace those of `gwr` above (the PC-GWR keeps `gwr`), e.g.
 # {max_epochs: 20}. None by default: training the HD-GWR to convergence (max_epochs 20; the tol
 # rule stops it after 8-15 epochs) gave 13.3 / 15.8 -> 12.4 / 15.2 deg on the validation split
-# (2 seeds, within their spread) but no gain on the held-out grid (paper, seeds 0-2: 13.9, 14.9, 14.8 -> 14.9, 14.9, 14.7)
+# (2 seeds, within their spread) but no gain on the held-out grid
+# (paper, seeds 0/1/2: 13.9 / 14.9 / 14.8 -> 14.9 / 14.9 / 14.7 deg)
 hd_gwr: {}
