@@ -116,7 +116,9 @@ class MapConfig:
     subsample: int = 2
     seed: int = 0
     normalise: str = "unit"
+    hd_frames: str = "all"
     gwr: GWRConfig = field(default_factory=GWRConfig)
+    hd_gwr: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
