@@ -47,7 +47,14 @@ p.add_argument("--feat", default="cache")  # cache | oracle (with --cache: which
 p.add_argument("--nodesrc", default="cache")  # cache | kmeans
 p.add_argument("--quantile", type=int, default=0)
 p.add_argument("--headavg", type=int, default=0)
-p.add_argument("--rbf", type=int, default=0)  # >0: RBF features of the standardised cells
+p.add_argument("--headnorm", type=int, default=0)
+p.add_argument(
+    "--headonehot", type=int, default=0
+)  # append the heading (one-hot) to the cells  # standardise the cells per heading
+p.add_argument("--rbf", type=int, default=0)
+p.add_argument(
+    "--rbfhead", type=int, default=0
+)  # >0: RBF centres per heading, 8 blocks  # >0: RBF features of the standardised cells
 p.add_argument("--nodes", type=int, default=14)
 p.add_argument("--seed", type=int, default=0)
 p.add_argument("--step_r", type=float, default=-0.01)
@@ -125,6 +132,45 @@ if a.headavg:
     m = cache.cells.mean(2, keepdim=True).expand_as(cache.cells).contiguous()
     cache = PoseCodeCache(cache.origin, spacing, m, cache.nodes, cache.free)
     print("heading-averaged cells")
+if a.headnorm:
+    X = cache.cells[cache.free]  # [P, 8, C]
+    mh, sh = X.mean(0), X.std(0).clamp(min=1e-6)  # per heading
+    z = (cache.cells - mh) / sh
+    cache = PoseCodeCache(cache.origin, spacing, z.contiguous(), cache.nodes, cache.free)
+    print("per-heading standardised cells")
+if a.headonehot:
+    oh = torch.eye(8)[None, None].expand(*cache.cells.shape[:2], 8, 8)
+    cache = PoseCodeCache(
+        cache.origin,
+        spacing,
+        torch.cat([cache.cells, oh], -1).contiguous(),
+        cache.nodes,
+        cache.free,
+    )
+    C = cache.n_cells
+    print("cells + heading one-hot")
+if a.rbfhead:
+    K = a.rbfhead
+    X = cache.cells[cache.free]  # [P, 8, C]
+    m0, s0 = X.reshape(-1, C).mean(0), X.reshape(-1, C).std(0).clamp(min=1e-6)
+    out = torch.zeros(*cache.cells.shape[:3], 8 * K)
+    for h in range(8):
+        Zs = ((X[:, h] - m0) / s0).clamp(-5, 5)
+        gk = torch.Generator().manual_seed(h)
+        cent = Zs[torch.randperm(len(Zs), generator=gk)[:K]].clone()
+        for _ in range(15):
+            lab = torch.cdist(Zs, cent).argmin(1)
+            cnt = torch.bincount(lab, minlength=K).clamp(min=1)
+            cent = torch.zeros_like(cent).index_add_(0, lab, Zs) / cnt[:, None]
+        dnn = torch.cdist(cent, cent)
+        dnn.fill_diagonal_(float("inf"))
+        width = dnn.min(1).values.median()
+        allz = ((cache.cells[:, :, h] - m0) / s0).clamp(-5, 5).reshape(-1, C)
+        f = torch.exp(-(torch.cdist(allz, cent) ** 2) / (2 * width**2))
+        out[:, :, h, h * K : (h + 1) * K] = f.reshape(*cache.cells.shape[:2], K)
+    cache = PoseCodeCache(cache.origin, spacing, out, cache.nodes, cache.free)
+    C = 8 * K
+    print("per-heading rbf", K)
 if a.rbf:
     X = cache.cells[cache.free].reshape(-1, C)
     m0, s0 = X.mean(0), X.std(0).clamp(min=1e-6)
