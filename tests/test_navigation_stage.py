@@ -43,6 +43,15 @@ def test_agent_config_holds_the_paper_numbers() -> None:
     assert flat.phase1_episodes == 0 and flat.episodes == 44000
 
 
+def test_hrl_her_config_is_hrl_fast_with_the_diagnosis_settings() -> None:
+    her = agent_config(_compose("experiment=paper", "agent=hrl_her"))
+    fast = agent_config(_compose("experiment=paper", "agent=hrl_fast"))
+    assert (her.hindsight, her.loss_function, her.max_grad_norm) == (1, "smooth_l1", 10.0)
+    assert her.low.updates_per_transition * her.low.batch_size == 32  # samples per env step
+    assert her.low.target_update == 1000 and her.target_subgoal
+    assert (her.envs, her.high, her.episodes) == (fast.envs, fast.high, fast.episodes)
+
+
 def test_agent_config_typo_is_an_error() -> None:
     with pytest.raises(Exception, match="lerning_rate"):
         _compose("agent.low.lerning_rate=1")
