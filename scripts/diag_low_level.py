@@ -24,6 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
+from oracle_code import oracle_cache
 
 from navhrl.config import register_configs
 from navhrl.envs.motion import compass_step
@@ -70,41 +71,10 @@ with initialize_config_dir(
 ):
     cfg = compose("config", overrides=["experiment=laptop"])
 world = make_renderer(cfg).world
-if True:
-    spacing = 0.5
-    grid, (nx, ny) = PoseCodeCache.grid_positions(world, spacing)
-    flat = grid.reshape(-1, 2)
-    free = world.clearance(flat) > 0
-    x0, y0, x1, y1 = world.bounds
-    cx = torch.linspace(x0 + 5, x1 - 5, 6)
-    cy = torch.linspace(y0 + 5, y1 - 5, 4)
-    centres = torch.stack(torch.meshgrid(cx, cy, indexing="ij"), -1).reshape(-1, 2)
-    rbf = torch.exp(-(torch.cdist(flat, centres) ** 2) / (2 * float(cx[1] - cx[0]) ** 2))
-    ang = torch.arange(N_HEADINGS) * (2 * math.pi / N_HEADINGS)
-    feat = torch.cat(
-        [
-            rbf[:, None].expand(-1, 8, -1),
-            torch.stack([ang.cos(), ang.sin()], -1)[None].expand(len(flat), -1, -1),
-        ],
-        -1,
-    )
-    g = torch.Generator().manual_seed(0)
-    pts = flat[free]
-    c = pts[torch.randperm(len(pts), generator=g)[: a.nodes]].clone()
-    for _ in range(50):
-        lab = torch.cdist(pts, c).argmin(1)
-        for k in range(a.nodes):
-            if (lab == k).any():
-                c[k] = pts[lab == k].mean(0)
-    node = torch.cdist(flat, c).argmin(1)
-    cache = PoseCodeCache(
-        (x0, y0),
-        spacing,
-        feat.reshape(nx, ny, 8, -1).contiguous(),
-        node[:, None].expand(-1, 8).reshape(nx, ny, 8).contiguous(),
-        free.reshape(nx, ny),
-    )
-    n_nodes = a.nodes
+spacing = 0.5
+cache = oracle_cache(world, spacing, a.nodes)
+nx, ny = cache.shape
+n_nodes = a.nodes
 if a.cache:
     real = PoseCodeCache.load(a.cache)
     assert real.spacing == spacing and real.shape == cache.shape
@@ -215,9 +185,8 @@ print("mean degree", adj.sum(1).float().mean().item())
 
 
 def lookup(pos, hk):
-    i = torch.round((pos[:, 0] - cache.origin[0]) / spacing).long().clamp(0, nx - 1)
-    j = torch.round((pos[:, 1] - cache.origin[1]) / spacing).long().clamp(0, ny - 1)
-    return cache.cells[i, j, hk], cache.nodes[i, j, hk]
+    """Cells and node at the nearest grid pose of positions and compass heading indices."""
+    return cache.lookup(pos, hk.float() * (2 * math.pi / N_HEADINGS))
 
 
 gen = torch.Generator().manual_seed(a.seed)

@@ -10,18 +10,18 @@ overrides after the options (``experiment=laptop`` is composed), e.g.
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
+from oracle_code import oracle_cache
 
 from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.config import register_configs
-from navhrl.envs.pose_cache import N_HEADINGS, CachedNavigationEnv, PoseCodeCache
+from navhrl.envs.pose_cache import CachedNavigationEnv
 from navhrl.stages.common import make_renderer
-from navhrl.stages.navigate import agent_config
+from navhrl.stages.navigate import agent_config, navigation_env_kwargs
 
 p = argparse.ArgumentParser()
 p.add_argument("--nodes", type=int, default=14)
@@ -49,48 +49,8 @@ with initialize_config_dir(
 agent = agent_config(cfg)
 renderer = make_renderer(cfg)
 world = renderer.world
-grid, (nx, ny) = PoseCodeCache.grid_positions(world, a.spacing)
-flat = grid.reshape(-1, 2)
-free = world.clearance(flat) > 0
-# oracle features: RBF over a 6 x 4 grid of centres + heading cos/sin
-x0, y0, x1, y1 = world.bounds
-cx = torch.linspace(x0 + 5, x1 - 5, 6)
-cy = torch.linspace(y0 + 5, y1 - 5, 4)
-centres = torch.stack(torch.meshgrid(cx, cy, indexing="ij"), -1).reshape(-1, 2)
-sig = float(cx[1] - cx[0])
-rbf = torch.exp(-(torch.cdist(flat, centres) ** 2) / (2 * sig**2))  # [P, 24]
-ang = torch.arange(N_HEADINGS) * (2 * math.pi / N_HEADINGS)
-feat = torch.cat(
-    [
-        rbf[:, None, :].expand(-1, N_HEADINGS, -1),
-        torch.stack([ang.cos(), ang.sin()], -1)[None].expand(len(flat), -1, -1),
-    ],
-    -1,
-)
-# nodes: k-means on free positions
-g = torch.Generator().manual_seed(0)
-pts = flat[free]
-c = pts[torch.randperm(len(pts), generator=g)[: a.nodes]].clone()
-for _ in range(50):
-    lab = torch.cdist(pts, c).argmin(1)
-    for k in range(a.nodes):
-        if (lab == k).any():
-            c[k] = pts[lab == k].mean(0)
-node = torch.cdist(flat, c).argmin(1)
-cells = feat.reshape(nx, ny, N_HEADINGS, -1).contiguous()
-nodes = node[:, None].expand(-1, N_HEADINGS).reshape(nx, ny, N_HEADINGS).contiguous()
-cache = PoseCodeCache((x0, y0), a.spacing, cells, nodes, free.reshape(nx, ny))
-env_kw = {
-    k: cfg.env[k]
-    for k in (
-        "step_size",
-        "body_radius",
-        "max_steps",
-        "target_radius",
-        "goal_reward",
-        "collision_reward",
-    )
-}
+cache = oracle_cache(world, a.spacing, a.nodes)
+env_kw = navigation_env_kwargs(cfg)
 
 
 def make_env(batch, start_mode, seed):
@@ -107,14 +67,14 @@ def make_env(batch, start_mode, seed):
     )
 
 
-ti = torch.cdist(torch.tensor([list(world.layout.target)]), flat).argmin()
-target_node = int(node[ti])
+_, target_nodes = cache.lookup(torch.tensor([world.layout.target]), torch.zeros(1))
+target_node = int(target_nodes[0])  # k-means nodes do not depend on the heading
 print("target node", target_node)
-states = cells[free.reshape(nx, ny)].reshape(-1, cells.shape[-1])
+states = cache.cells[cache.free].reshape(-1, cache.n_cells)
 tr = NavigationTrainer(
     agent,
     make_env,
-    cells.shape[-1],
+    cache.n_cells,
     a.nodes,
     None,
     (states.mean(0), states.std(0)),

@@ -462,9 +462,8 @@ def test_the_target_nodes_option_ends_at_the_target(corridor, target_node) -> No
     # in the target's node, H_DQN may still pick it (the current-node mask exempts it)
     mask = trainer._subgoal_mask(torch.tensor([3, 1]))
     assert mask.tolist() == [[True, True, True, True], [True, False, True, True]]
-    assert trainer.subgoals() == [] or all(
-        g != k or k == 3 for k, g in enumerate(trainer.subgoals())
-    )
+    table = trainer.subgoals()
+    assert len(table) == 4 and all(g != k or k == 3 for k, g in enumerate(table))
 
 
 def test_target_node_must_be_a_node(corridor) -> None:

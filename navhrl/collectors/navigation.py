@@ -300,7 +300,7 @@ class NavigationTrainer:
             query = TensorDict(place_cells=cells, subgoal=subgoal, batch_size=cells.shape[:1])
         else:
             query = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        if explore and self.ez is not None and tracker is self.tracker:
+        if explore and self.ez is not None:  # training only: evaluations are greedy
             action = self.ez(self.low.act(query, False), self.low.epsilon)
         else:
             action = self.low.act(query, explore)

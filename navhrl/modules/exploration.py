@@ -7,7 +7,8 @@ ez-greedy keeps epsilon-greedy's schedule (the same probability of starting a ra
 but repeats a random action for a duration ``n ~ zeta(mu)`` (``p(n) ~ n^-mu``, truncated at
 ``max_repeat``): exploration becomes a series of straight runs and covers distance linearly in
 time. Greedy actions are unchanged; ``max_repeat = 1`` is plain epsilon-greedy. Not in the paper
-(Section 5.4.1 uses epsilon-greedy); see docs/navigation.md for why it is needed here.
+(Section 5.4.1 uses epsilon-greedy); in docs/navigation.md ("Session 3") it did not help the low
+level, so ``agent.explore_repeat`` defaults to 1.
 """
 
 from __future__ import annotations

@@ -47,6 +47,7 @@ from navhrl.viz_navigation import figure9, figure10
 __all__ = [
     "navigate_stage",
     "navigation_setup",
+    "navigation_env_kwargs",
     "agent_config",
     "agent_folder",
     "paradigm_label",
@@ -106,6 +107,23 @@ def paradigm_label(kind: str, subgoals: int) -> str:
     return f"HRL-{subgoals}" if kind == "hrl" else "D-DQN"
 
 
+#: the ``env`` config entries that parametrise the navigation task (RatLabEnv's arguments)
+ENV_KEYS = (
+    "step_size",
+    "body_radius",
+    "max_steps",
+    "target_radius",
+    "goal_reward",
+    "collision_reward",
+)
+
+
+def navigation_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
+    """The task's dynamics, rewards and termination from ``cfg.env`` (keyword arguments of
+    :class:`NavigationEnv` / :class:`CachedNavigationEnv`)."""
+    return {k: cfg.env[k] for k in ENV_KEYS}
+
+
 def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
     """Everything the trainer needs from the earlier stages: an env factory, the sizes, the
     nodes' prototypes, the cell statistics and the map for the figures."""
@@ -114,17 +132,7 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
     pc_net, gwr = nets["place_cells"], maps["pc_gwr"]
     renderer = make_renderer(cfg)
     world = renderer.world
-    env_kw = {
-        k: cfg.env[k]
-        for k in (
-            "step_size",
-            "body_radius",
-            "max_steps",
-            "target_radius",
-            "goal_reward",
-            "collision_reward",
-        )
-    }
+    env_kw = navigation_env_kwargs(cfg)
     encoding = cfg.agent.encoding
     if encoding not in ("cache", "live"):
         raise ValueError(f"agent.encoding must be 'cache' or 'live', got {encoding!r}")
