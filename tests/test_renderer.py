@@ -147,9 +147,16 @@ def test_cuda_matches_cpu() -> None:
 
 def test_pose_outside_the_arena_is_rejected(flat_boxes) -> None:
     with pytest.raises(
-        ValueError, match=r"outside the arena or inside an obstacle: \[\[22.0, 20.0\]\]"
+        ValueError, match=r"outside the arena, inside an obstacle or on a wall: \[\[22.0, 20.0\]\]"
     ):
         flat_boxes.render(torch.tensor([[30.0, 5.0], [22.0, 20.0]]), torch.zeros(2))
+
+
+@pytest.mark.parametrize("on_wall", [[31.5, 0.0], [0.0, 20.5], [18.0, 16.0], [60.0, 40.0]])
+def test_pose_on_a_wall_is_rejected(flat_boxes, on_wall) -> None:
+    """A camera on a wall (the boundary, a box edge, a corner) has no image: a clear error."""
+    with pytest.raises(ValueError, match="on a wall"):
+        flat_boxes.render(torch.tensor([on_wall]), torch.zeros(1))
 
 
 def test_packed_cpu_gather_equals_the_plain_texel_gather() -> None:

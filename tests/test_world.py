@@ -53,6 +53,16 @@ def test_clearance_is_distance_to_nearest_wall() -> None:
     assert got[4] < 0
 
 
+def test_clearance_is_exactly_zero_on_a_wall() -> None:
+    """Points on the boundary, on a box edge or at a corner have clearance 0 (not a rounding
+    residue such as 2e-6, which once let a pose-grid point on the south wall count as free)."""
+    world = World("two_boxes")
+    on_wall = torch.tensor([[31.5, 0.0], [0.0, 20.5], [59.9, 40.0], [18.0, 16.0], [26.0, 24.0]])
+    assert (world.clearance(on_wall) == 0).all()
+    near = torch.tensor([[31.5, 1e-3], [7.25, 39.75]])
+    assert torch.allclose(world.clearance(near), torch.tensor([1e-3, 0.25]), atol=1e-6)
+
+
 def test_l_room_cut_out_corner_is_not_free() -> None:
     world = World("l_room")
     assert not world.is_free(torch.tensor([[10.0, 30.0]])).any()

@@ -342,10 +342,12 @@ class PanoramaRenderer:
             )
         pos = pos.to(self.device, torch.float32)
         heading = heading.to(self.device, torch.float32)
-        free = self.world.is_free(pos)
+        free = self.world.clearance(pos) > 0
         if not bool(free.all()):
             bad = pos[~free][:4].tolist()
-            raise ValueError(f"cannot render from outside the arena or inside an obstacle: {bad}")
+            raise ValueError(
+                f"cannot render from outside the arena, inside an obstacle or on a wall: {bad}"
+            )
         out = torch.empty(
             (len(pos), self.height, self.width, 3), dtype=torch.uint8, device=pos.device
         )

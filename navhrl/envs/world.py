@@ -109,9 +109,13 @@ class World:
         obstacle or outside the arena."""
         p = pos[..., None, :]  # [..., 1, 2]
         rel = p - self.seg_start
-        s = ((rel * self.seg_vec).sum(-1) / self.seg_length**2).clamp(0, 1)
-        nearest = self.seg_start + s[..., None] * self.seg_vec
-        dist = (p - nearest).norm(dim=-1).amin(-1)
+        v = self.seg_vec
+        s = (rel * v).sum(-1) / self.seg_length**2
+        # inside a segment's span: the perpendicular distance |rel x v| / |v| (exactly 0 for a
+        # point on the segment, unlike the distance to the projected point); else an endpoint
+        across = (rel[..., 0] * v[..., 1] - rel[..., 1] * v[..., 0]).abs() / self.seg_length
+        ends = torch.minimum(rel.norm(dim=-1), (rel - v).norm(dim=-1))
+        dist = torch.where((s >= 0) & (s <= 1), across, ends).amin(-1)
         return torch.where(self.is_free(pos), dist, -dist)
 
     def is_free(self, pos: torch.Tensor) -> torch.Tensor:
