@@ -45,10 +45,10 @@ class ExplorationSpec:
     robots: int = 64
     seed: int = 0
     speed: float = 0.4
-    wall_offset: float = 5.0
+    wall_offset: float = 1.0
     run_steps: list[int] = field(default_factory=lambda: [10, 60])
-    turn_deg: list[float] = field(default_factory=lambda: [180.0, 360.0])
-    turn_rate_deg: float = 8.0
+    turn_deg: list[float] = field(default_factory=lambda: [360.0, 720.0])
+    turn_rate_deg: float = 90.0
     heading_jitter_deg: float = 1.0
     momentum: float = 0.55
     arc_deg: float = 320.0
