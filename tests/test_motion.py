@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from navhrl.envs import PHASES, PhaseSeparatedWalk, RatWalk, World, compass_step
+from navhrl.envs.layouts import Layout
 
 
 def test_compass_directions_and_step_size() -> None:
@@ -91,3 +92,61 @@ def test_walks_are_seeded() -> None:
         walk = PhaseSeparatedWalk(world, *_walkers(world, seed=5))
         runs.append(torch.stack([walk.step()[0] for _ in range(50)]))
     assert torch.equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("walker", ["rat", "phases"])
+def test_steps_up_to_twice_the_wall_offset_never_cross_a_wall(walker: str) -> None:
+    """A step shorter than 2 * wall_offset between points that far from every wall cannot cross
+    one: every point along every step of a long walk stays on its side of a thin wall."""
+    world = World(THIN_WALL)
+    gen = torch.Generator().manual_seed(1)
+    pos = world.sample_free(32, 1.2, gen)
+    kwargs = {"speed": 1.9, "wall_offset": 1.0}
+    if walker == "rat":
+        walk = RatWalk(world, pos, torch.zeros(32), gen, **kwargs)
+    else:
+        walk = PhaseSeparatedWalk(world, pos, torch.zeros(32), gen, **FAST_TURNS, **kwargs)
+    assert not _crossings(walk, world)
+
+
+def test_the_wall_crossing_check_detects_crossings() -> None:
+    """The check above is not vacuous: steps of 6 units (wall offset 1) do cross the thin wall."""
+    world = World(THIN_WALL)
+    gen = torch.Generator().manual_seed(1)
+    pos = world.sample_free(32, 1.2, gen)
+    walk = PhaseSeparatedWalk(
+        world, pos, torch.zeros(32), gen, speed=1.9, wall_offset=1.0, **FAST_TURNS
+    )
+    walk.speed = 6.0  # past the constructor's check
+    assert _crossings(walk, world) > 0
+
+
+FAST_TURNS = {"run_steps": (5, 15), "turn_deg": (90.0, 180.0), "turn_rate_deg": 90.0}
+THIN_WALL = Layout(
+    name="thin_wall",
+    boundary=((0.0, 0.0), (40.0, 0.0), (40.0, 20.0), (0.0, 20.0)),
+    walls=((20.0, 2.0, 20.0, 18.0),),
+    start=(5.0, 10.0),
+    target=(35.0, 10.0),
+)
+
+
+def _crossings(walk, world: World, steps: int = 300) -> int:
+    """Steps whose straight segment crosses THIN_WALL's wall (x = 20, 2 <= y <= 18)."""
+    prev, bad = walk.pos.clone(), 0
+    for _ in range(steps):
+        cur = walk.step()[0]
+        sides = (prev[:, 0] - 20.0) * (cur[:, 0] - 20.0) < 0
+        t = (20.0 - prev[:, 0]) / (cur[:, 0] - prev[:, 0]).where(sides, torch.ones(()))
+        y = prev[:, 1] + t * (cur[:, 1] - prev[:, 1])
+        bad += int((sides & (y >= 2.0) & (y <= 18.0)).sum())
+        prev = cur
+    return bad
+
+
+def test_speed_must_stay_below_twice_the_wall_offset() -> None:
+    world = World("rectangle")
+    with pytest.raises(
+        ValueError, match=r"speed must be in \(0, 2 \* wall_offset = 2.0\), got 2.0"
+    ):
+        PhaseSeparatedWalk(world, *_walkers(world), speed=2.0, wall_offset=1.0)

@@ -57,7 +57,8 @@ class RatWalk:
     Each step ``v = normalize(momentum * v_prev + (1 - momentum) * n) * speed`` with ``n`` a unit
     vector at a uniformly random angle within ``+-arc/2`` of the heading. A step that would come
     closer than ``wall_offset`` to a wall or obstacle halves ``v_prev`` and resamples ``n``; the
-    heading follows the motion.
+    heading follows the motion. A step shorter than ``2 * wall_offset`` between two points that
+    far from every wall cannot cross one (each half lies within ``wall_offset`` of a free end).
     """
 
     def __init__(
@@ -72,8 +73,10 @@ class RatWalk:
         wall_offset: float = 5.0,
         max_tries: int = 20,
     ) -> None:
-        if not 0 < speed < wall_offset:
-            raise ValueError(f"speed must be in (0, wall_offset={wall_offset}), got {speed}")
+        if not 0 < speed < 2 * wall_offset:
+            raise ValueError(
+                f"speed must be in (0, 2 * wall_offset = {2 * wall_offset}), got {speed}"
+            )
         self.world, self.gen = world, generator
         self.pos, self.heading = pos.clone(), heading.clone()
         self.v_prev = _unit(heading) * speed
@@ -128,8 +131,10 @@ class PhaseSeparatedWalk:
         turn_rate_deg: float = 8.0,
         heading_jitter_deg: float = 1.0,
     ) -> None:
-        if not 0 < speed < wall_offset:
-            raise ValueError(f"speed must be in (0, wall_offset={wall_offset}), got {speed}")
+        if not 0 < speed < 2 * wall_offset:
+            raise ValueError(
+                f"speed must be in (0, 2 * wall_offset = {2 * wall_offset}), got {speed}"
+            )
         if not (1 <= run_steps[0] <= run_steps[1]):
             raise ValueError(f"run_steps must be [min, max] with 1 <= min <= max, got {run_steps}")
         if not (0 < turn_deg[0] <= turn_deg[1]) or turn_rate_deg <= 0:
