@@ -168,6 +168,7 @@ class AgentConfig:
     hindsight: int = 0
     explore_repeat: int = 1
     target_subgoal: bool = True
+    neighbour_subgoals: bool = False
     high: LevelConfig = field(default_factory=LevelConfig)
     low: LevelConfig = field(default_factory=LevelConfig)
     rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)

@@ -489,3 +489,57 @@ def test_hindsight_with_a_target_node_relabels_reaching_the_target(corridor) -> 
     td = out[-1]
     assert bool((td["subgoal"].argmax(-1) == 3).all())
     assert td["next", "reward"].reshape(-1).tolist() == pytest.approx([0.2, -0.01, -0.01])
+
+
+@pytest.mark.parametrize("target_node", [3, None])
+def test_neighbour_subgoals_follow_the_map_edges(corridor, target_node) -> None:
+    """With the map's edges (a chain 0-1-2-3 here), H_DQN may pick only the current node's
+    neighbours; the target's node also from itself. Random choices obey the mask too."""
+    world, cache = corridor
+    cfg = small_agent("hrl", envs=8, eval_episodes=2)
+    make_env = env_factory(cache, 4, world, step_size=0.5)
+    chain = torch.tensor([[0, 1], [2, 1], [2, 3]])
+    trainer = NavigationTrainer(
+        cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0],
+        target_node=target_node, subgoal_edges=chain,
+    )  # fmt: skip
+    mask = trainer._subgoal_mask(torch.tensor([0, 1, 2, 3]))
+    expected = [
+        [False, True, False, False],
+        [True, False, True, False],
+        [False, True, False, True],
+        [False, False, True, target_node == 3],
+    ]
+    assert mask.tolist() == expected
+    obs = trainer.env.reset()
+    picked = 0
+    for _ in range(100):  # eps_H = 1: uniform over the allowed nodes
+        need = ~trainer.tracker.active
+        node = obs["pc_node"].clone()
+        info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
+        goal = info["goal"][need]
+        assert bool(mask[node[need], goal].all())
+        picked += int(need.sum())
+    assert picked > 20
+    table = trainer.subgoals()
+    assert all(bool(mask[k, g]) for k, g in enumerate(table))
+
+
+@pytest.mark.parametrize(
+    ("edges", "message"),
+    [
+        (torch.tensor([[0, 1], [1, 2]]), r"nodes \[3\] without a neighbour"),
+        (torch.tensor([[0, 4]]), r"outside \[0, 3\]: \[0, 4\]"),
+        (torch.zeros(0, 2), r"must be \[E >= 1, 2\]"),
+    ],
+)
+def test_bad_subgoal_edges_are_rejected(corridor, edges, message) -> None:
+    world, cache = corridor
+    make_env = env_factory(cache, 4, world, step_size=0.5)
+    with pytest.raises(ValueError, match=message):
+        NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=edges)
+    with pytest.raises(ValueError, match="set mask_current_node=True"):
+        NavigationTrainer(
+            small_agent("hrl"), make_env, cache.n_cells, 4,
+            subgoal_edges=torch.tensor([[0, 1], [2, 3]]), mask_current_node=False,
+        )  # fmt: skip

@@ -21,6 +21,8 @@ hindsight: 0                 # relabel each robot's last K low-level steps with 
                              # (not in the paper; 0: off)
 target_subgoal: true         # the option towards the target's node ends at the target (the
                              # target is a point inside a node's region; not said in the paper)
+neighbour_subgoals: false    # H_DQN picks only map neighbours of its node (PC-GWR edges; not in
+                             # the paper, whose H_DQN learns reachability from failed options)
 explore_repeat: 1            # L_DQN's random actions repeat n ~ zeta(2) <= this many steps
                              # (ez-greedy, Dabney et al. 2021; not in the paper; 1: off)
 encoding: cache              # cache: real encoder precomputed on a pose grid; live: render+encode

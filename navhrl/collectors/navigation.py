@@ -152,6 +152,11 @@ class NavigationTrainer:
         explore_repeat: the low level's (and the flat baseline's) exploration repeats a random
             action for ``n ~ zeta(2)`` steps, ``n <= explore_repeat`` (ez-greedy,
             :mod:`navhrl.modules.exploration`); 1 (default): plain epsilon-greedy.
+        subgoal_edges: ``[E, 2]`` edges of the PC-GWR, or ``None``. Given, H_DQN may pick only
+            the map neighbours of the robot's node (and the target's node from itself): the
+            topological map says which subgoals one option can reach. Not in the paper (its
+            H_DQN learns that from failed options); needs ``mask_current_node``. ``None``
+            (default): any node but the current one.
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
             (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
@@ -173,6 +178,7 @@ class NavigationTrainer:
         hindsight: int = 0,
         explore_repeat: int = 1,
         target_node: int | None = None,
+        subgoal_edges: torch.Tensor | None = None,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -187,6 +193,7 @@ class NavigationTrainer:
         use_target = target_node is not None and self.hierarchical
         self.target_node = int(target_node) if use_target else None
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
+        self.neighbours = self._neighbours(subgoal_edges) if self.hierarchical else None
         self.rewards = Rewards(
             **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
         )
@@ -264,12 +271,44 @@ class NavigationTrainer:
             td["action_mask"] = self._subgoal_mask(node)
         return td
 
+    def _neighbours(self, edges: torch.Tensor | None) -> torch.Tensor | None:
+        """``[n_nodes, n_nodes]`` adjacency of the map's ``edges`` (``None`` for none given)."""
+        if edges is None:
+            return None
+        if not self.mask_current_node:
+            raise ValueError(
+                "subgoal_edges restricts H_DQN's choice by its mask: set mask_current_node=True"
+            )
+        edges = torch.as_tensor(edges, dtype=torch.long)
+        if edges.ndim != 2 or edges.shape[1] != 2 or len(edges) == 0:
+            raise ValueError(f"subgoal_edges must be [E >= 1, 2], got {tuple(edges.shape)}")
+        if edges.min() < 0 or edges.max() >= self.n_nodes:
+            raise ValueError(
+                f"subgoal_edges name nodes outside [0, {self.n_nodes - 1}]: "
+                f"[{int(edges.min())}, {int(edges.max())}]"
+            )
+        adj = torch.zeros(self.n_nodes, self.n_nodes, dtype=torch.bool)
+        adj[edges[:, 0], edges[:, 1]] = True
+        adj[edges[:, 1], edges[:, 0]] = True
+        adj.fill_diagonal_(False)
+        lonely = (~adj.any(1)).nonzero()[:, 0].tolist()
+        if lonely:
+            raise ValueError(f"subgoal_edges leave nodes {lonely} without a neighbour")
+        return adj.to(self.device)
+
     def _subgoal_mask(self, node: torch.Tensor) -> torch.Tensor:
-        """Allowed subgoals ``[n, n_nodes]``: every node but the current one (the target's
-        node stays allowed: reaching it means reaching the target)."""
-        mask = F.one_hot(node, self.n_nodes) == 0
+        """Allowed subgoals ``[n, n_nodes]``: every node but the current one, or with
+        ``subgoal_edges`` its map neighbours only (the target's node stays allowed from itself:
+        reaching it means reaching the target)."""
+        if self.neighbours is not None:
+            mask = self.neighbours[node].clone()
+        else:
+            mask = F.one_hot(node, self.n_nodes) == 0
         if self.target_node is not None:
-            mask[:, self.target_node] = True
+            if self.neighbours is not None:
+                mask[:, self.target_node] |= node == self.target_node
+            else:
+                mask[:, self.target_node] = True
         return mask
 
     def _reached(self, next_node: torch.Tensor, subgoal: torch.Tensor, at_target: torch.Tensor):

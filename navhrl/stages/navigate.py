@@ -238,6 +238,7 @@ def _navigate(
         hindsight=agent.hindsight,
         explore_repeat=agent.explore_repeat,
         target_node=setup["target_node"] if agent.target_subgoal else None,
+        subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
     )
     ckpt_dir = folder / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
