@@ -14,52 +14,19 @@ overrides (e.g. ``explore.speed=1.6``), then reports
     python scripts/diag_hd_invariance.py --out outputs/diag/hd-speed1.6 explore.speed=1.6
 """
 
-import argparse
 import json
-import time
-from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
+from diag_encoder import setup, trained_network
 
 from navhrl.cell_analysis import encode_frames, pose_grid, probe
-from navhrl.checkpoints import load_module, save_module
-from navhrl.config import register_configs
 from navhrl.map_analysis import orientation_error, preferred_headings
 from navhrl.modules import TopologicalMap
-from navhrl.stages.cells import _sequences, make_encoder
-from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
+from navhrl.stages.common import make_renderer
 from navhrl.stages.maps import gwr_constants
 
-p = argparse.ArgumentParser()
-p.add_argument("--out", required=True)
-p.add_argument("--threads", type=int, default=1)
-p.add_argument("overrides", nargs="*")
-a = p.parse_args()
-torch.set_num_threads(a.threads)
-register_configs()
-with initialize_config_dir(
-    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-):
-    cfg = compose("config", overrides=["experiment=paper", "progress=false", *a.overrides])
-out = Path(a.out)
-out.mkdir(parents=True, exist_ok=True)
-splits, _, _ = exploration_dataset(cfg)
-c = cfg.camera
-dim = int(cfg.encoder.hd_cells)
-net = make_encoder(cfg.encoder, dim, (c.height, c.width, 3))
-key = cache_key(cfg, "world", "camera", "explore", "encoder")
-ckpt = Path(cfg.paths.cache_dir) / "diag_encoders" / f"hd_cells-{key}.safetensors"
-meta = {"kind": "hd_cells", "output_dim": dim}
-train_s = None
-if ckpt.is_file():
-    net = load_module(net, ckpt, expect=meta)
-else:
-    t0 = time.perf_counter()
-    net.fit(_sequences(splits["forward"]))
-    train_s = time.perf_counter() - t0
-    save_module(net, ckpt, meta)
-print(f"HD-cell network {ckpt.name}: trained in {train_s} s", flush=True)
+a, cfg, out, splits = setup()
+net, train_s = trained_network(cfg, "hd_cells", splits)
 
 renderer = make_renderer(cfg)
 world = renderer.world

@@ -15,51 +15,19 @@ pair with ``diag_low_level.py --nodesrc kmeans``) and a JSON summary to ``--out`
     python scripts/diag_place_invariance.py --out outputs/diag/inv-24k explore.turning_frames=24000
 """
 
-import argparse
 import json
-import time
-from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
+from diag_encoder import setup, trained_network
 from torch import nn
 
-from navhrl.checkpoints import load_module, save_module
-from navhrl.config import register_configs
 from navhrl.envs.pose_cache import PoseCodeCache
-from navhrl.stages.cells import _sequences, make_encoder
-from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
+from navhrl.stages.cells import _sequences
+from navhrl.stages.common import make_renderer
 
-p = argparse.ArgumentParser()
-p.add_argument("--out", required=True)
-p.add_argument("--threads", type=int, default=1)
-p.add_argument("overrides", nargs="*")
-a = p.parse_args()
-torch.set_num_threads(a.threads)
-register_configs()
-with initialize_config_dir(
-    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-):
-    cfg = compose("config", overrides=["experiment=paper", "progress=false", *a.overrides])
-out = Path(a.out)
-out.mkdir(parents=True, exist_ok=True)
-splits, _, _ = exploration_dataset(cfg)
+a, cfg, out, splits = setup()
+net, train_s = trained_network(cfg, "place_cells", splits)
 turning = splits["turning"]
-c = cfg.camera
-net = make_encoder(cfg.encoder, int(cfg.encoder.place_cells), (c.height, c.width, 3))
-key = cache_key(cfg, "world", "camera", "explore", "encoder")
-ckpt = Path(cfg.paths.cache_dir) / "diag_encoders" / f"place_cells-{key}.safetensors"
-meta = {"kind": "place_cells", "output_dim": int(cfg.encoder.place_cells)}
-if ckpt.is_file():
-    net = load_module(net, ckpt, expect=meta)
-    train_s = None
-else:
-    t0 = time.perf_counter()
-    net.fit(_sequences(turning))
-    train_s = time.perf_counter() - t0
-    ckpt.parent.mkdir(parents=True, exist_ok=True)
-    save_module(net, ckpt, meta)
-print(f"place-cell network {ckpt.name}: trained in {train_s} s", flush=True)
 
 
 class NoNodes(nn.Module):
