@@ -301,7 +301,7 @@ class NavigationTrainer:
         ``subgoal_edges`` its map neighbours only (the target's node stays allowed from itself:
         reaching it means reaching the target)."""
         if self.neighbours is not None:
-            mask = self.neighbours[node].clone()
+            mask = self.neighbours[node]  # advanced indexing: a copy
         else:
             mask = F.one_hot(node, self.n_nodes) == 0
         if self.target_node is not None:
