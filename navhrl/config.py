@@ -167,6 +167,7 @@ class AgentConfig:
     timeout_ends_episode: bool = True
     hindsight: int = 0
     explore_repeat: int = 1
+    action_repeat: int = 1
     target_subgoal: bool = True
     neighbour_subgoals: bool = False
     high: LevelConfig = field(default_factory=LevelConfig)

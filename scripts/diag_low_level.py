@@ -62,6 +62,9 @@ p.add_argument("--step_r", type=float, default=-0.01)
 p.add_argument("--dueling", type=int, default=0)
 p.add_argument("--heads", type=int, default=0)
 p.add_argument("--hidden", type=int, default=128)
+p.add_argument("--herk", type=int, default=0)  # >0: relabel up to K steps per node entry
+p.add_argument("--repeat", type=int, default=1)  # repeat an action <= n steps (or a node change)
+p.add_argument("--unit", type=int, default=0)  # 1: the z-scored cells' direction (as the map)
 a = p.parse_args()
 torch.set_num_threads(1)
 torch.manual_seed(a.seed)
@@ -202,7 +205,9 @@ def sample_start(n):
 
 
 def q_in(cells, goal):
-    return torch.cat([((cells - mu) / sd).clamp(-5, 5), F.one_hot(goal, n_nodes).float()], -1)
+    z = (cells - mu) / sd  # --unit: the direction (what the PC-GWR matches), norm sqrt(C)
+    z = z / z.norm(dim=-1, keepdim=True).clamp(min=1e-6) * C**0.5 if a.unit else z.clamp(-5, 5)
+    return torch.cat([z, F.one_hot(goal, n_nodes).float()], -1)
 
 
 class Duel(nn.Module):
@@ -287,6 +292,38 @@ updates = 0
 total_iters = a.steps // B
 
 
+def macro_step(pos, hk, act, goal, node0, limit):
+    """Repeat ``act`` up to ``limit`` steps per robot, stopping at a collision or a node change.
+    Returns next pos/heading, cells/node there, summed discounted reward towards ``goal``,
+    steps taken, collision, and the relabel reward (entering a new node, no collision)."""
+    n = len(pos)
+    alive = limit > 0
+    R = torch.zeros(n)
+    disc = torch.ones(n)
+    steps = torch.zeros(n, dtype=torch.long)
+    col_any = torch.zeros(n, dtype=torch.bool)
+    cells_, nodes_n = lookup(pos, hk)
+    for _j in range(a.repeat):
+        if not alive.any():
+            break
+        p2, _, col = compass_step(world, pos, act, 0.2, 0.5)
+        c2, n2 = lookup(p2, act)
+        col = col & alive
+        reached = alive & ~col & (n2 == goal)
+        r = torch.where(col, -1.0, torch.where(reached, 0.2, a.step_r))
+        R = R + alive.float() * disc * r
+        disc = torch.where(alive, disc * gamma, disc)
+        steps += alive.long()
+        moved = alive & ~col
+        pos = torch.where(moved[:, None], p2, pos)
+        hk = torch.where(moved, act, hk)
+        cells_ = torch.where(moved[:, None], c2, cells_)
+        nodes_n = torch.where(moved, n2, nodes_n)
+        col_any |= col
+        alive = alive & ~col & (n2 == node0) & (steps < limit)
+    return pos, hk, cells_, nodes_n, R, disc, steps, col_any
+
+
 @torch.no_grad()
 def evaluate(n=512, seed=123):
     g2 = torch.Generator().manual_seed(seed)
@@ -299,7 +336,18 @@ def evaluate(n=512, seed=123):
     succ = torch.zeros(n, dtype=torch.bool)
     coll = torch.zeros(n, dtype=torch.bool)
     steps = torch.zeros(n)
-    for _t in range(100):
+    if a.repeat > 1:
+        while alive.any():
+            cells, n0 = lookup(p_, h_)
+            act = net(q_in(cells, go)).argmax(-1)
+            lim = torch.where(alive, (100 - steps).long(), 0)
+            p_, h_, _, nn_, _, _, k_, col = macro_step(p_, h_, act, go, n0, lim)
+            coll |= alive & col
+            reached = alive & ~col & (nn_ == go)
+            succ |= reached
+            steps += k_.float()
+            alive &= ~(col | reached) & (steps < 100)
+    for _t in range(100 if a.repeat == 1 else 0):
         cells, _ = lookup(p_, h_)
         act = net(q_in(cells, go)).argmax(-1)
         p2, hd, col = compass_step(world, p_, act, 0.2, 0.5)
@@ -321,6 +369,14 @@ def evaluate(n=512, seed=123):
 
 t0 = time.time()
 log = []
+if a.herk:
+    hb = {
+        "c": torch.zeros(B, a.herk, C),
+        "a": torch.zeros(B, a.herk, dtype=torch.long),
+        "c2": torch.zeros(B, a.herk, C),
+        "n2": torch.zeros(B, a.herk, dtype=torch.long),
+        "v": torch.zeros(B, a.herk, dtype=torch.bool),
+    }
 for it in range(total_iters):
     frac = it / total_iters
     eps = max(0.1, 1 - 0.9 * frac / a.eps_frac)
@@ -337,16 +393,39 @@ for it in range(total_iters):
     rep = ez_left > 0
     ez_left[rep] -= 1
     act = torch.where(rep, ez_act, greedy)
-    p2, _, col = compass_step(world, pos, act, 0.2, 0.5)
-    h2 = act.clone()
-    cells2, nodes2 = lookup(p2, h2)
-    reached = ~col & (nodes2 == goal)
-    r = torch.where(
-        col, torch.tensor(-1.0), torch.where(reached, torch.tensor(0.2), torch.tensor(a.step_r))
-    )
-    term = col | reached
-    x2 = q_in(cells2, goal)
-    if a.nstep == 1:
+    if a.repeat > 1:
+        lim = (100 - ostep).clamp(min=1)
+        p2, h2, cells2, nodes2, r, dsc, k_, col = macro_step(pos, hk, act, goal, nodes_, lim)
+        reached = ~col & (nodes2 == goal)
+        term = col | reached
+        store(x, act, r, q_in(cells2, goal), dsc * (~term).float())
+        if a.her:
+            ent = ~col & (nodes2 != nodes_) & (nodes2 != goal)
+            if ent.any():  # the same steps towards the node entered: +0.2 at the last one
+                kk = k_[ent].float()
+                rh = a.step_r * (1 - gamma ** (kk - 1)) / (1 - gamma) + gamma ** (kk - 1) * 0.2
+                store(
+                    q_in(cells[ent], nodes2[ent]),
+                    act[ent],
+                    rh,
+                    q_in(cells2[ent], nodes2[ent]),
+                    torch.zeros(int(ent.sum())),
+                )
+        ostep += k_ - 1
+        pos, hk = pos.clone(), hk.clone()
+    else:
+        p2, _, col = compass_step(world, pos, act, 0.2, 0.5)
+        h2 = act.clone()
+        cells2, nodes2 = lookup(p2, h2)
+        reached = ~col & (nodes2 == goal)
+        r = torch.where(
+            col, torch.tensor(-1.0), torch.where(reached, torch.tensor(0.2), torch.tensor(a.step_r))
+        )
+        term = col | reached
+        x2 = q_in(cells2, goal)
+    if a.repeat > 1:
+        pass
+    elif a.nstep == 1:
         store(x, act, r, x2, gamma * (~term).float())
     else:
         hist.append((x, act, r, term, x2))
@@ -368,7 +447,7 @@ for it in range(total_iters):
                 disc = torch.where(ended, torch.zeros(B), disc)
                 alive &= ~tk
             store(x0_, a0_, R, xl, disc)
-    if a.her:
+    if a.her and a.repeat == 1:
         entered = ~col & (nodes2 != nodes_) & (nodes2 != goal)
         if entered.any():
             xh = q_in(cells[entered], nodes2[entered])
@@ -380,8 +459,29 @@ for it in range(total_iters):
                 xh2,
                 torch.zeros(int(entered.sum())),
             )
+    if a.herk:  # multi-step hindsight (NavigationTrainer's hindsight=K): newest first
+        for key_, v_ in (("c", cells), ("a", act), ("c2", cells2), ("n2", nodes2)):
+            hb[key_] = torch.cat([v_[:, None], hb[key_][:, :-1]], 1)
+        hb["v"] = torch.cat([torch.ones(B, 1, dtype=torch.bool), hb["v"][:, :-1]], 1)
+        entered = ~col & (nodes2 != nodes_) & (nodes2 != goal)
+        outside = hb["n2"] != nodes2[:, None]
+        outside[:, 0] = True
+        seg = entered[:, None] & hb["v"] & outside.cumprod(1).bool()
+        ii, kk = seg.nonzero(as_tuple=True)
+        if len(ii):
+            gh = nodes2[ii]
+            first = kk == 0
+            store(
+                q_in(hb["c"][ii, kk], gh),
+                hb["a"][ii, kk],
+                torch.where(first, 0.2, a.step_r),
+                q_in(hb["c2"][ii, kk], gh),
+                gamma * (~first).float(),
+            )
     ostep += 1
     timeout = ostep >= 100
+    if a.herk:
+        hb["v"][term | timeout] = False
     reset = term | timeout
     pos = torch.where(col[:, None], pos, p2)
     hk = torch.where(col, hk, h2)

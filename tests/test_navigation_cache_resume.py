@@ -132,11 +132,14 @@ def test_training_state_tree_roundtrip(tmp_path) -> None:
     fresh.load_state_dict(back["optim"])
 
 
-def _trainer(kind: str) -> NavigationTrainer:
+def _trainer(kind: str, repeat: int = 1) -> NavigationTrainer:
     world = World(CORRIDOR)
     cache = coordinate_cache(world, 0.5, bands=4)
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=60)
-    return NavigationTrainer(small_agent(kind), make_env, cache.n_cells, 4, cache.cells[::6, 4, 0])
+    extra = {"action_repeat": repeat, "hindsight": 1 if kind == "hrl" else 0} if repeat > 1 else {}
+    return NavigationTrainer(
+        small_agent(kind), make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], **extra
+    )
 
 
 def _snapshot(trainer: NavigationTrainer) -> dict:
@@ -167,16 +170,17 @@ def _assert_same(a, b, path="") -> None:
         assert a == b, path
 
 
-@pytest.mark.parametrize("kind", ["hrl", "ddqn"])
-def test_resume_continues_the_same_run(tmp_path, kind) -> None:
+@pytest.mark.parametrize(("kind", "repeat"), [("hrl", 1), ("ddqn", 1), ("hrl", 3)])
+def test_resume_continues_the_same_run(tmp_path, kind, repeat) -> None:
     """40 episodes in one go == 20 episodes, a fresh process-like restart from the checkpoint,
-    then 20 more: the same learning curve, networks, optimisers, memories and counters."""
-    full = _trainer(kind)
+    then 20 more: the same learning curve, networks, optimisers, memories and counters (also
+    with repeated actions in flight and hindsight)."""
+    full = _trainer(kind, repeat)
     full.train(40, tmp_path / "full")
-    part = _trainer(kind)
+    part = _trainer(kind, repeat)
     part.train(20, tmp_path / "part")  # the "killed" run's last checkpoint is at episode >= 20
     assert part.history[-1]["episode"] >= 20 and part.episodes < 40
-    resumed = _trainer(kind)
+    resumed = _trainer(kind, repeat)
     ckpt = latest_checkpoint(tmp_path / "part")
     assert ckpt is not None and ckpt.name == f"ep-{part.episodes:07d}"
     resumed.load(ckpt)

@@ -25,6 +25,9 @@ neighbour_subgoals: false    # H_DQN picks only map neighbours of its node (PC-G
                              # the paper, whose H_DQN learns reachability from failed options)
 explore_repeat: 1            # L_DQN's random actions repeat n ~ zeta(2) <= this many steps
                              # (ez-greedy, Dabney et al. 2021; not in the paper; 1: off)
+action_repeat: 1             # L_DQN's compass move repeats up to this many steps, stopping when the
+                             # PC-GWR node changes (frame-skip, Mnih et al. 2015; not in the paper;
+                             # 1: a decision every step; see docs/navigation.md, "Session 5")
 encoding: cache              # cache: real encoder precomputed on a pose grid; live: render+encode
 cache_spacing: 0.25          # pose-grid step (x 8 compass headings); step size is 0.2
 # H_DQN: 30 place cells -> one Q-value per subgoal (14 PC-GWR nodes); trained on options (Eq. 6)

@@ -42,6 +42,7 @@ from torch.nn import functional as F
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
+from navhrl.collectors.action_repeat import ActionRepeat, hindsight_reward
 from navhrl.collectors.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 from navhrl.collectors.state_io import load_tree, save_tree
 from navhrl.config import AgentConfig, LevelConfig
@@ -60,6 +61,8 @@ log = logging.getLogger(__name__)
 EnvFactory = Callable[[int, str, int], EnvBase]
 
 _OBS_KEYS = ("place_cells", "pc_node", "pose", "at_target", "collided")
+#: the per-robot entries of a step's ``info`` that the option statistics read
+_PER_ROBOT = ("option_end", "goal", "start", "reached")
 
 
 def _base_env(env: EnvBase) -> EnvBase:
@@ -157,6 +160,12 @@ class NavigationTrainer:
             topological map says which subgoals one option can reach. Not in the paper (its
             H_DQN learns that from failed options); needs ``mask_current_node``. ``None``
             (default): any node but the current one.
+        action_repeat: the low level (and the flat baseline) repeats each chosen compass move
+            for up to this many steps, stopping early when the PC-GWR node changes or L_DQN's
+            episode, the option or the episode ends; one decision is one transition discounted
+            by ``gamma^n`` (:mod:`navhrl.collectors.action_repeat`; frame-skip, Mnih et al.
+            2015). Not in the paper; 1 (default): a decision every step. Hindsight then
+            relabels the last decision only (``hindsight`` must be 0 or 1).
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
             (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
@@ -179,6 +188,7 @@ class NavigationTrainer:
         explore_repeat: int = 1,
         target_node: int | None = None,
         subgoal_edges: torch.Tensor | None = None,
+        action_repeat: int = 1,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -228,6 +238,15 @@ class NavigationTrainer:
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
         self.tracker = OptionTracker(cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp)
         self.explore_repeat = int(explore_repeat)
+        self.action_repeat = int(action_repeat)
+        if self.action_repeat < 1:
+            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+        if self.action_repeat > 1 and (self.explore_repeat > 1 or self.hindsight > 1):
+            raise ValueError(
+                "action_repeat > 1 works with explore_repeat = 1 and hindsight 0 or 1, got "
+                f"explore_repeat={self.explore_repeat}, hindsight={self.hindsight}"
+            )
+        self.repeat = self._action_repeat(cfg.envs)
         self.ez = (
             ExtendedEpsilonGreedy(cfg.envs, self.n_actions, self.explore_repeat, device=self.device)
             if self.explore_repeat > 1
@@ -260,6 +279,14 @@ class NavigationTrainer:
             }
 
     # ------------------------------------------------------------------ one step, train or eval
+    def _action_repeat(self, batch: int) -> ActionRepeat | None:
+        if self.action_repeat == 1:
+            return None
+        nodes = self.n_nodes if self.hierarchical else None
+        return ActionRepeat(
+            batch, self.n_cells, self.action_repeat, self.cfg.gamma, nodes, self.device
+        )
+
     @property
     def phase(self) -> int:
         return 1 if self.episodes < self.cfg.phase1_episodes else 2
@@ -325,7 +352,12 @@ class NavigationTrainer:
         return self.cfg.option_steps
 
     def _step(
-        self, env: EnvBase, obs: TensorDictBase, tracker: OptionTracker, explore: bool
+        self,
+        env: EnvBase,
+        obs: TensorDictBase,
+        tracker: OptionTracker,
+        explore: bool,
+        repeat: ActionRepeat | None = None,
     ) -> tuple[dict[str, torch.Tensor], TensorDictBase]:
         """Act for every robot, step the env; return what happened and the next root obs."""
         cells, node = obs["place_cells"], obs["pc_node"]
@@ -343,6 +375,8 @@ class NavigationTrainer:
             action = self.ez(self.low.act(query, False), self.low.epsilon)
         else:
             action = self.low.act(query, explore)
+        if repeat is not None:
+            action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
         td = obs.select(*_OBS_KEYS).clone(False)
         td["action"] = action
         td, next_obs = env.step_and_maybe_reset(td)
@@ -395,7 +429,24 @@ class NavigationTrainer:
                 high["action_mask"] = self._subgoal_mask(high["pc_node"])
                 high["next", "action_mask"] = self._subgoal_mask(next_node[ended])
             info["high"] = high
+        if repeat is not None:
+            self._end_decisions(repeat, info)
         return info, next_obs
+
+    def _end_decisions(self, repeat: ActionRepeat, info: dict[str, torch.Tensor]) -> None:
+        """Add this step to every robot's repeated action; end the decisions that stop here and
+        put their L_DQN transitions in ``info["decisions"]`` (and their start nodes and lengths,
+        for hindsight)."""
+        if self.hierarchical:
+            reward, terminated = info["r_i"], info["low_terminated"]
+            done = terminated | info["option_end"]
+        else:
+            reward, terminated, done = info["r_e"], info["terminated"], info["done"]
+        repeat.record(reward)
+        ending = repeat.ending(info["next_node"], done)
+        info["decision_end"] = ending
+        info["decision_node"] = repeat.start_node[ending].clone()
+        info["decisions"] = repeat.end(ending, info["next_cells"], terminated, done)
 
     @staticmethod
     def _reset_robots(env: EnvBase, next_obs: TensorDictBase, mask: torch.Tensor) -> TensorDictBase:
@@ -439,11 +490,19 @@ class NavigationTrainer:
     # ------------------------------------------------------------------ training
     def _train_step(self) -> None:
         start = time.perf_counter()
-        info, self._obs = self._step(self.env, self._obs, self.tracker, explore=True)
+        info, self._obs = self._step(self.env, self._obs, self.tracker, True, self.repeat)
         phase = self.phase
-        self.low.extend(self._low_transitions(info))
+        if self.repeat is not None:
+            self.low.extend(info["decisions"])
+        else:
+            self.low.extend(self._low_transitions(info))
         if self.hindsight:
-            self.low.extend(self._hindsight_transitions(info), credit=False)
+            relabeled = (
+                self._decision_hindsight(info)
+                if self.repeat is not None
+                else self._hindsight_transitions(info)
+            )
+            self.low.extend(relabeled, credit=False)
         if self.hierarchical:
             self._count_options(info, self._options)
             high = info["high"].exclude("pc_node")
@@ -517,6 +576,30 @@ class NavigationTrainer:
             ),
             batch_size=[n],
         )
+
+    def _decision_hindsight(self, info: dict[str, torch.Tensor]) -> TensorDict:
+        """The decisions that ended by entering a new node (no collision), relabeled with that
+        node as their subgoal (with ``target_node``: reaching the target relabels to the
+        target's node, entering it does not): ``+0.2`` on the last of their ``n`` steps,
+        ``-0.01`` before, terminal (:func:`hindsight_reward`)."""
+        dec, end = info["decisions"], info["decision_end"]
+        goal, collided = info["next_node"][end], info["collided"][end]
+        entered = (goal != info["decision_node"]) & ~collided
+        if self.target_node is not None:
+            to_target = info["at_target"][end] & ~collided
+            entered = (entered & (goal != self.target_node)) | to_target
+            goal = torch.where(to_target, self.target_node, goal)
+        out = dec[entered].clone()
+        n = out.shape[0]
+        g = F.one_hot(goal[entered], self.n_nodes).float()
+        steps = out["steps_to_next_obs"].reshape(n)
+        reward = hindsight_reward(steps, self.cfg.gamma, self.rewards.step, self.rewards.subgoal)
+        out["subgoal"] = g
+        out["next", "subgoal"] = g
+        out["next", "reward"] = reward.reshape(n, 1)
+        out["next", "terminated"] = torch.ones(n, 1, dtype=torch.bool, device=g.device)
+        out["next", "done"] = torch.ones(n, 1, dtype=torch.bool, device=g.device)
+        return out
 
     @staticmethod
     def _count_options(info: dict[str, torch.Tensor], counts: dict[str, int]) -> None:
@@ -608,6 +691,7 @@ class NavigationTrainer:
         env.set_seed(self.cfg.seed + 10_000)
         obs = env.reset()
         tracker = OptionTracker(n, self.n_cells, self.cfg.gamma, self.device, self.smdp)
+        repeat = self._action_repeat(n)
         active = torch.ones(n, dtype=torch.bool, device=self.device)
         ret = torch.zeros(n, device=self.device)
         length = torch.zeros(n, dtype=torch.long, device=self.device)
@@ -615,9 +699,10 @@ class NavigationTrainer:
         traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
         options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
         while bool(active.any()):
-            info, obs = self._step(env, obs, tracker, explore=False)
+            info, obs = self._step(env, obs, tracker, False, repeat)
             if self.hierarchical:
-                self._count_options({k: v[active] for k, v in info.items() if k != "high"}, options)
+                per_robot = {k: v[active] for k, v in info.items() if k in _PER_ROBOT}
+                self._count_options(per_robot, options)
             if bool(active[0]):
                 traj["pose"].append(info["pose"][0].tolist())
                 traj["node"].append(int(info["next_node"][0]))
@@ -701,6 +786,7 @@ class NavigationTrainer:
             "options": dict(self._options),
             "recent": dict(self._recent) if self.hindsight else None,
             "ez": self.ez.state_dict() if self.ez is not None else None,
+            "repeat": self.repeat.state_dict() if self.repeat is not None else None,
             "history": self.history,
             "subgoal_table": self.subgoal_table,
             "last_trajectory": self.last_trajectory,
@@ -743,6 +829,13 @@ class NavigationTrainer:
             self._recent = {k: v.to(self.device) for k, v in state["recent"].items()}
         if self.ez is not None and state.get("ez") is not None:
             self.ez.load_state_dict(state["ez"])
+        if self.repeat is not None:
+            if state.get("repeat") is None:
+                raise ValueError(
+                    f"the checkpoint has no repeated actions but agent.action_repeat = "
+                    f"{self.action_repeat}: use another run folder or agent.resume=false"
+                )
+            self.repeat.load_state_dict(state["repeat"])
         if "options" in state:  # checkpoints before the option statistics have none
             self._options = {k: int(v) for k, v in state["options"].items()}
         self.history = [dict(r) for r in state["history"]]

@@ -237,6 +237,7 @@ def _navigate(
         timeout_ends_episode=agent.timeout_ends_episode,
         hindsight=agent.hindsight,
         explore_repeat=agent.explore_repeat,
+        action_repeat=agent.action_repeat,
         target_node=setup["target_node"] if agent.target_subgoal else None,
         subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
     )
