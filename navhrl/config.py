@@ -170,6 +170,7 @@ class AgentConfig:
     action_repeat: int = 1
     target_subgoal: bool = True
     neighbour_subgoals: bool = False
+    no_return: bool = False
     high: LevelConfig = field(default_factory=LevelConfig)
     low: LevelConfig = field(default_factory=LevelConfig)
     rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)

@@ -369,6 +369,7 @@ def evaluate(n=512, seed=123):
 
 t0 = time.time()
 log = []
+env_steps = 0
 if a.herk:
     hb = {
         "c": torch.zeros(B, a.herk, C),
@@ -412,6 +413,7 @@ for it in range(total_iters):
                     torch.zeros(int(ent.sum())),
                 )
         ostep += k_ - 1
+        env_steps += int(k_.sum()) - B
         pos, hk = pos.clone(), hk.clone()
     else:
         p2, _, col = compass_step(world, pos, act, 0.2, 0.5)
@@ -479,6 +481,7 @@ for it in range(total_iters):
                 gamma * (~first).float(),
             )
     ostep += 1
+    env_steps += B
     timeout = ostep >= 100
     if a.herk:
         hb["v"][term | timeout] = False
@@ -516,6 +519,7 @@ for it in range(total_iters):
         s, c_, L = evaluate()
         row = dict(
             steps=it * B,
+            env_steps=env_steps,
             eps=round(eps, 2),
             succ=round(s, 3),
             coll=round(c_, 3),

@@ -543,3 +543,32 @@ def test_bad_subgoal_edges_are_rejected(corridor, edges, message) -> None:
             small_agent("hrl"), make_env, cache.n_cells, 4,
             subgoal_edges=torch.tensor([[0, 1], [2, 3]]), mask_current_node=False,
         )  # fmt: skip
+
+
+def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
+    """On the chain 0-1-2-3, a robot that entered node 1 from node 0 may only pick node 2; in
+    the end node 3 (neighbour 2 only) the rule gives way: some subgoal must remain. The last
+    node follows the walk and is forgotten when the episode ends."""
+    world, cache = corridor
+    make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
+    chain = torch.tensor([[0, 1], [1, 2], [2, 3]])
+    trainer = NavigationTrainer(
+        small_agent("hrl", envs=1, eval_episodes=1), make_env, cache.n_cells, 4,
+        cache.cells[::6, 4, 0], subgoal_edges=chain, no_return=True,
+    )  # fmt: skip
+    nodes, last = torch.tensor([1, 1, 3, 2]), torch.tensor([0, -1, 2, 3])
+    assert trainer._subgoal_mask(nodes, last).tolist() == [
+        [False, False, True, False],  # came from 0: only 2
+        [True, False, True, False],  # no last node: both neighbours
+        [False, False, True, False],  # dead end: going back is the only choice
+        [False, True, False, False],  # came from 3: only 1
+    ]
+    infos = _run(trainer, (2.0, 2.0), action=0, subgoal=2, steps=2)  # x 2.0 -> 2.5: node 0 -> 1
+    assert int(infos[0]["next_node"][0]) == 1 and int(trainer.tracker.last_node[0]) == 0
+    assert int(infos[1]["goal"][0]) == 2  # the forced choice was allowed
+    trainer.tracker.restart(torch.tensor([True]))
+    assert int(trainer.tracker.last_node[0]) == -1
+    with pytest.raises(ValueError, match="no_return restricts"):
+        NavigationTrainer(
+            small_agent("hrl"), make_env, cache.n_cells, 4, no_return=True, mask_current_node=False
+        )

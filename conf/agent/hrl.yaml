@@ -23,6 +23,8 @@ target_subgoal: true         # the option towards the target's node ends at the 
                              # target is a point inside a node's region; not said in the paper)
 neighbour_subgoals: false    # H_DQN picks only map neighbours of its node (PC-GWR edges; not in
                              # the paper, whose H_DQN learns reachability from failed options)
+no_return: false             # H_DQN never picks the node the robot came from (no ping-pong across a
+                             # region border, one step per option; not in the paper)
 explore_repeat: 1            # L_DQN's random actions repeat n ~ zeta(2) <= this many steps
                              # (ez-greedy, Dabney et al. 2021; not in the paper; 1: off)
 action_repeat: 1             # L_DQN's compass move repeats up to this many steps, stopping when the

@@ -160,6 +160,10 @@ class NavigationTrainer:
             topological map says which subgoals one option can reach. Not in the paper (its
             H_DQN learns that from failed options); needs ``mask_current_node``. ``None``
             (default): any node but the current one.
+        no_return: H_DQN never picks the node the robot was in before it entered its current
+            node (unless no other subgoal is allowed): no two-node ping-pong across a region
+            border, where each option takes one step. Not in the paper; needs
+            ``mask_current_node``. Default False.
         action_repeat: the low level (and the flat baseline) repeats each chosen compass move
             for up to this many steps, stopping early when the PC-GWR node changes or L_DQN's
             episode, the option or the episode ends; one decision is one transition discounted
@@ -189,6 +193,7 @@ class NavigationTrainer:
         target_node: int | None = None,
         subgoal_edges: torch.Tensor | None = None,
         action_repeat: int = 1,
+        no_return: bool = False,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -204,6 +209,11 @@ class NavigationTrainer:
         self.target_node = int(target_node) if use_target else None
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         self.neighbours = self._neighbours(subgoal_edges) if self.hierarchical else None
+        self.no_return = bool(no_return) and self.hierarchical
+        if self.no_return and not self.mask_current_node:
+            raise ValueError(
+                "no_return restricts H_DQN's choice by its mask: set mask_current_node"
+            )
         self.rewards = Rewards(
             **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
         )
@@ -291,11 +301,13 @@ class NavigationTrainer:
     def phase(self) -> int:
         return 1 if self.episodes < self.cfg.phase1_episodes else 2
 
-    def _high_obs(self, cells: torch.Tensor, node: torch.Tensor) -> TensorDict:
+    def _high_obs(
+        self, cells: torch.Tensor, node: torch.Tensor, last: torch.Tensor | None = None
+    ) -> TensorDict:
         """H_DQN's input: place cells (and the mask of allowed subgoals: not the node)."""
         td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
         if self.mask_current_node:
-            td["action_mask"] = self._subgoal_mask(node)
+            td["action_mask"] = self._subgoal_mask(node, last)
         return td
 
     def _neighbours(self, edges: torch.Tensor | None) -> torch.Tensor | None:
@@ -323,10 +335,11 @@ class NavigationTrainer:
             raise ValueError(f"subgoal_edges leave nodes {lonely} without a neighbour")
         return adj.to(self.device)
 
-    def _subgoal_mask(self, node: torch.Tensor) -> torch.Tensor:
+    def _subgoal_mask(self, node: torch.Tensor, last: torch.Tensor | None = None) -> torch.Tensor:
         """Allowed subgoals ``[n, n_nodes]``: every node but the current one, or with
         ``subgoal_edges`` its map neighbours only (the target's node stays allowed from itself:
-        reaching it means reaching the target)."""
+        reaching it means reaching the target); with ``no_return``, not the robots' ``last``
+        nodes either (``[n]``, ``-1``: none) where another subgoal remains."""
         if self.neighbours is not None:
             mask = self.neighbours[node]  # advanced indexing: a copy
         else:
@@ -336,6 +349,10 @@ class NavigationTrainer:
                 mask[:, self.target_node] |= node == self.target_node
             else:
                 mask[:, self.target_node] = True
+        if self.no_return and last is not None:
+            back = F.one_hot(last.clamp(min=0), self.n_nodes).bool() & (last >= 0)[:, None]
+            kept = mask & ~back
+            mask = torch.where(kept.any(1, keepdim=True), kept, mask)
         return mask
 
     def _reached(self, next_node: torch.Tensor, subgoal: torch.Tensor, at_target: torch.Tensor):
@@ -365,7 +382,7 @@ class NavigationTrainer:
         if self.hierarchical:
             need = ~tracker.active
             if bool(need.any()):
-                g = self.high.act(self._high_obs(cells, node), explore)
+                g = self.high.act(self._high_obs(cells, node, tracker.last_node), explore)
                 tracker.begin(need, cells, node, g)
             subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
             query = TensorDict(place_cells=cells, subgoal=subgoal, batch_size=cells.shape[:1])
@@ -424,10 +441,13 @@ class NavigationTrainer:
                     info["terminated"], info["done"] = terminated, done
             info["failed"] = failed
             high = tracker.end(info["option_end"], next_cells, high_terminated, high_done)
+            tracker.moved(node, next_node)
             if self.mask_current_node:
                 ended = info["option_end"]
                 high["action_mask"] = self._subgoal_mask(high["pc_node"])
-                high["next", "action_mask"] = self._subgoal_mask(next_node[ended])
+                last = tracker.last_node[ended]
+                high["next", "action_mask"] = self._subgoal_mask(next_node[ended], last)
+            tracker.restart(info["done"])  # after the masks: a truncated episode bootstraps
             info["high"] = high
         if repeat is not None:
             self._end_decisions(repeat, info)

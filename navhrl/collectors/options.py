@@ -67,7 +67,9 @@ class OptionTracker:
     """The in-flight option of each of ``batch`` robots.
 
     Per robot: ``active``, the start state ``start_cells`` (s_0) and ``start_node``, the subgoal
-    ``subgoal`` (g), the discounted extrinsic return ``ret`` (R) and the length ``steps`` (M).
+    ``subgoal`` (g), the discounted extrinsic return ``ret`` (R) and the length ``steps`` (M);
+    and ``last_node``, the node the robot was in before it entered its current one (``-1`` at
+    the start of an episode; :meth:`moved`).
     """
 
     def __init__(
@@ -87,6 +89,16 @@ class OptionTracker:
         self.subgoal = torch.zeros(batch, dtype=torch.long, device=dev)
         self.ret = torch.zeros(batch, device=dev)
         self.steps = torch.zeros(batch, dtype=torch.long, device=dev)
+        self.last_node = torch.full((batch,), -1, dtype=torch.long, device=dev)
+
+    def moved(self, node: torch.Tensor, next_node: torch.Tensor) -> None:
+        """A step from ``node`` to ``next_node`` ``[B]``: where they differ, ``node`` becomes the
+        robot's last node."""
+        self.last_node = torch.where(next_node != node, node, self.last_node)
+
+    def restart(self, done: torch.Tensor) -> None:
+        """Robots whose episode ended (``done [B]``) start the next one without a last node."""
+        self.last_node = torch.where(done, torch.full_like(self.last_node, -1), self.last_node)
 
     def begin(
         self, mask: torch.Tensor, cells: torch.Tensor, node: torch.Tensor, subgoal: torch.Tensor
@@ -146,6 +158,9 @@ class OptionTracker:
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         for k in self._FIELDS:
+            if k == "last_node" and k not in state:  # checkpoints from before it existed
+                self.last_node.fill_(-1)
+                continue
             getattr(self, k).copy_(state[k])
 
-    _FIELDS = ("active", "start_cells", "start_node", "subgoal", "ret", "steps")
+    _FIELDS = ("active", "start_cells", "start_node", "subgoal", "ret", "steps", "last_node")
