@@ -572,3 +572,30 @@ def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
         NavigationTrainer(
             small_agent("hrl"), make_env, cache.n_cells, 4, no_return=True, mask_current_node=False
         )
+
+
+def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor) -> None:
+    """With ``target_entry``, an option towards the target's node (3) from node 2 ends on
+    entering it (+0.2); the next one, started inside it, ends at the target. Hindsight relabels
+    the entering step with node 3 too. Without it (above), the first option runs on."""
+    world, cache = corridor
+    cfg = small_agent("hrl", envs=1, eval_episodes=1)
+    make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
+    protos = cache.cells[::6, 4, 0]
+    trainer = NavigationTrainer(
+        cfg, make_env, cache.n_cells, 4, protos, target_node=3, target_entry=True, hindsight=1
+    )
+    infos = _run(trainer, (6.5, 2.0), action=0, subgoal=3, steps=5)  # east: x 7.0, 7.5, 8.0
+    assert len(infos) == 3
+    entering, last = infos[1], infos[2]
+    assert int(entering["next_node"][0]) == 3 and not bool(entering["at_target"][0])
+    assert bool(entering["reached"][0]) and bool(entering["option_end"][0])
+    assert math.isclose(float(entering["r_i"][0]), 0.2, abs_tol=1e-6)
+    assert int(last["start"][0]) == 3 and bool(last["at_target"][0]) and bool(last["reached"][0])
+    her = trainer._hindsight_transitions(entering)
+    assert her.shape == (1,) and int(her["subgoal"][0].argmax()) == 3
+    assert float(her["next", "reward"][0, 0]) == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="target_entry works with hindsight 0 or 1, got 2"):
+        NavigationTrainer(
+            cfg, make_env, cache.n_cells, 4, protos, target_node=3, target_entry=True, hindsight=2
+        )

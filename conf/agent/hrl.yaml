@@ -21,6 +21,8 @@ hindsight: 0                 # relabel each robot's last K low-level steps with 
                              # (not in the paper; 0: off)
 target_subgoal: true         # the option towards the target's node ends at the target (the
                              # target is a point inside a node's region; not said in the paper)
+target_entry: true           # ... but an option from another node ends on entering the target's node
+                             # (false: at the target, however far; see NavigationTrainer)
 neighbour_subgoals: false    # H_DQN picks only map neighbours of its node (PC-GWR edges; not in
                              # the paper, whose H_DQN learns reachability from failed options)
 no_return: false             # H_DQN never picks the node the robot came from (no ping-pong across a

@@ -152,6 +152,11 @@ class NavigationTrainer:
             ends at the target instead (L_DQN gets the subgoal reward there), and H_DQN may pick
             the target node while the robot is in it (the current-node mask exempts it).
             ``None``: every subgoal is reached by entering its node.
+        target_entry: with ``target_node``, an option towards the target's node that starts
+            *outside* it ends on entering it, like any other; only one that starts inside it
+            (H_DQN picks the node it is in) ends at the target. Otherwise (False, the default)
+            every option towards that node ends at the target, so from a neighbouring node one
+            option has to cover the whole way to the target point. Needs ``hindsight`` <= 1.
         explore_repeat: the low level's (and the flat baseline's) exploration repeats a random
             action for ``n ~ zeta(2)`` steps, ``n <= explore_repeat`` (ez-greedy,
             :mod:`navhrl.modules.exploration`); 1 (default): plain epsilon-greedy.
@@ -194,6 +199,7 @@ class NavigationTrainer:
         subgoal_edges: torch.Tensor | None = None,
         action_repeat: int = 1,
         no_return: bool = False,
+        target_entry: bool = False,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -207,6 +213,9 @@ class NavigationTrainer:
             raise ValueError(f"target_node must be in [0, {n_nodes - 1}], got {target_node}")
         use_target = target_node is not None and self.hierarchical
         self.target_node = int(target_node) if use_target else None
+        self.target_entry = bool(target_entry) and self.target_node is not None
+        if self.target_entry and self.hindsight > 1:
+            raise ValueError(f"target_entry works with hindsight 0 or 1, got {self.hindsight}")
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         self.neighbours = self._neighbours(subgoal_edges) if self.hierarchical else None
         self.no_return = bool(no_return) and self.hierarchical
@@ -355,12 +364,23 @@ class NavigationTrainer:
             mask = torch.where(kept.any(1, keepdim=True), kept, mask)
         return mask
 
-    def _reached(self, next_node: torch.Tensor, subgoal: torch.Tensor, at_target: torch.Tensor):
+    def _reached(
+        self,
+        next_node: torch.Tensor,
+        subgoal: torch.Tensor,
+        at_target: torch.Tensor,
+        start: torch.Tensor,
+    ) -> torch.Tensor:
         """Whether each robot's step reached its subgoal: entering the node, or for the
-        target's node (``target_node``) reaching the target."""
+        target's node (``target_node``) reaching the target (with ``target_entry`` only for the
+        options that started in that node, ``start``; the others also by entering it)."""
         reached = next_node == subgoal
         if self.target_node is not None:
-            reached = torch.where(subgoal == self.target_node, at_target, reached)
+            to_target = subgoal == self.target_node
+            if self.target_entry:
+                reached = reached | (to_target & at_target)
+                to_target = to_target & (start == self.target_node)
+            reached = torch.where(to_target, at_target, reached)
         return reached
 
     def _option_limit(self, training: bool) -> int:
@@ -418,7 +438,8 @@ class NavigationTrainer:
             "subgoal": subgoal,
         }
         if self.hierarchical:
-            reached = self._reached(next_node, tracker.subgoal, nxt["at_target"].reshape(-1))
+            at_target = nxt["at_target"].reshape(-1)
+            reached = self._reached(next_node, tracker.subgoal, at_target, tracker.start_node)
             tracker.record(r_e)
             timeout = tracker.steps >= self._option_limit(explore)
             info["goal"] = tracker.subgoal.clone()
@@ -568,7 +589,9 @@ class NavigationTrainer:
         to_target = torch.zeros_like(entered)
         if self.target_node is not None:  # the target's node is reached at the target only
             to_target = info["at_target"] & ~info["collided"]
-            entered = (entered & (goal != self.target_node)) | to_target
+            if not self.target_entry:  # entering the target's node does not reach it
+                entered = entered & (goal != self.target_node)
+            entered = entered | to_target
             goal = torch.where(to_target, self.target_node, goal)
         # step k (k steps before this one) belongs to the relabeled episode if every later step
         # started outside the goal node (the state after step j is the start of step j - 1);
@@ -607,7 +630,9 @@ class NavigationTrainer:
         entered = (goal != info["decision_node"]) & ~collided
         if self.target_node is not None:
             to_target = info["at_target"][end] & ~collided
-            entered = (entered & (goal != self.target_node)) | to_target
+            if not self.target_entry:  # entering the target's node does not reach it
+                entered = entered & (goal != self.target_node)
+            entered = entered | to_target
             goal = torch.where(to_target, self.target_node, goal)
         out = dec[entered].clone()
         n = out.shape[0]

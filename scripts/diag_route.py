@@ -1,0 +1,101 @@
+"""Diagnostic (issue 5): can the trained low level follow a planned route to the target?
+
+Loads the latest checkpoint of a hierarchical agent (``experiment=paper stage=navigate`` with the
+given overrides; the agent's cache entry, as the stage finds it) and runs the stage's greedy
+evaluation (the fixed start, ``agent.eval_episodes`` headings) twice: with the trained H_DQN, and
+with H_DQN replaced by a planner that picks the next node on the shortest path over the PC-GWR's
+edges whose straight centroid line stays in free space (lengths: the distances between the
+node regions' centroids; an oracle's use of the arena) to the target's node. If the
+planner reaches the target and H_DQN does not, the high level is the bottleneck.
+
+    python scripts/diag_route.py [--agent-dir outputs/cache/agents/<name>] agent=hrl_her \
+        agent.action_repeat=8 agent.neighbour_subgoals=true
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+
+from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
+from navhrl.config import register_configs
+from navhrl.map_analysis import _blocked
+from navhrl.stages.navigate import agent_config, agent_folder, navigation_setup
+
+
+def next_hops(centroid: torch.Tensor, edges: torch.Tensor, target: int) -> torch.Tensor:
+    """``[N]`` the next node on a shortest path (Floyd-Warshall) from each node to ``target``
+    (``target`` itself at the target)."""
+    n = len(centroid)
+    dist = torch.full((n, n), float("inf"), dtype=torch.float64)
+    dist.fill_diagonal_(0.0)
+    e = torch.as_tensor(edges, dtype=torch.long)
+    length = (centroid[e[:, 0]] - centroid[e[:, 1]]).norm(dim=-1).double()
+    dist[e[:, 0], e[:, 1]] = length
+    dist[e[:, 1], e[:, 0]] = length
+    for k in range(n):
+        dist = torch.minimum(dist, dist[:, k : k + 1] + dist[k : k + 1, :])
+    adj = torch.zeros(n, n, dtype=torch.bool)
+    adj[e[:, 0], e[:, 1]] = adj[e[:, 1], e[:, 0]] = True
+    hop = torch.full((n,), target, dtype=torch.long)
+    for i in range(n):
+        if i != target:
+            via = torch.where(adj[i], (centroid[i] - centroid).norm(dim=-1).double(), torch.inf)
+            hop[i] = int((via + dist[:, target]).argmin())
+    return hop
+
+
+folder = None  # --agent-dir DIR: a run's agent folder (its config hash may predate new keys)
+overrides = sys.argv[1:]
+if overrides and overrides[0] == "--agent-dir":
+    folder, overrides = Path(overrides[1]), overrides[2:]
+register_configs()
+with initialize_config_dir(
+    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
+):
+    cfg = compose("config", overrides=["experiment=paper", "progress=false", *overrides])
+torch.set_num_threads(1)
+agent = agent_config(cfg)
+setup = navigation_setup(cfg)
+trainer = NavigationTrainer(
+    agent, setup["make_env"], setup["n_cells"], setup["n_nodes"], setup["node_cells"],
+    setup["cell_stats"], cfg.device, False, smdp=agent.smdp,
+    mask_current_node=agent.mask_current_node, timeout_ends_episode=agent.timeout_ends_episode,
+    hindsight=agent.hindsight, explore_repeat=agent.explore_repeat,
+    action_repeat=agent.action_repeat, no_return=agent.no_return,
+    target_entry=agent.target_entry,
+    target_node=setup["target_node"] if agent.target_subgoal else None,
+    subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
+)  # fmt: skip
+folder = folder or agent_folder(cfg)
+ckpt = latest_checkpoint(folder / "checkpoints")
+if ckpt is None:
+    raise SystemExit(f"no checkpoint under {folder}")
+trainer.load(ckpt)
+res = {"checkpoint": str(ckpt), "episodes": trainer.episodes}
+row = trainer.evaluate()
+res["h_dqn"] = {k: row[k] for k in ("reward", "success", "length", "eval_option_success")}
+target = int(setup["target_node"])
+centroid, edges = setup["centroid"].float(), torch.as_tensor(setup["edges"], dtype=torch.long)
+free = ~_blocked(centroid[edges[:, 0]], centroid[edges[:, 1]], setup["world"], 50)
+hop = next_hops(centroid, edges[free], target)
+res["route_edges"] = f"{int(free.sum())} of {len(edges)} edges (the others cross an obstacle)"
+res["route_next_hop"] = hop.tolist()
+trainer._high_obs = lambda cells, node, last=None: TensorDict(
+    place_cells=cells, pc_node=node, batch_size=cells.shape[:1]
+)
+trainer.high.act = lambda td, explore: hop.to(td["pc_node"].device)[td["pc_node"]]
+row = trainer.evaluate()
+res["planner"] = {k: row[k] for k in ("reward", "success", "length", "eval_option_success")}
+res["planner_nodes_robot0"] = sorted(set(trainer.last_trajectory["node"]))
+print(json.dumps(res, indent=1))
+traj = trainer.last_trajectory
+legs = [
+    (traj["node"][t], traj["subgoal"][t])
+    for t in range(len(traj["subgoal"]))
+    if t == 0 or traj["subgoal"][t] != traj["subgoal"][t - 1]
+]
+print("robot 0 (node, subgoal) at each new subgoal:", legs, "end pose:", traj["pose"][-1])
