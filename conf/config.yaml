@@ -35,6 +35,8 @@ camera:
   texture_seed: 0           # seed of the procedural textures
   texels_per_unit: 6.4      # wall texture resolution (texels per world unit)
   floor_texels_per_unit: 4.0
+  wall_landmarks: 0.0       # colour patches along the walls (0: none): the place along a wall is
+                            # visible (south wall bands and north checkerboard repeat along x)
 
 # the navigation task (Section 5.4.1)
 env:

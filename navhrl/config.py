@@ -55,6 +55,7 @@ class CameraConfig:
     texture_seed: int = 0
     texels_per_unit: float = 6.4
     floor_texels_per_unit: float = 4.0
+    wall_landmarks: float = 0.0
 
 
 @dataclass

@@ -117,3 +117,19 @@ def test_cache_key_ignores_analysis_settings() -> None:
                      "encoder") == base  # fmt: skip
     assert cache_key(_compose("encoder.hd_cells=40"), "world", "camera", "explore",
                      "encoder") != base  # fmt: skip
+
+
+def test_cache_key_leaves_out_options_at_their_neutral_value() -> None:
+    """Options added later (``NEUTRAL``) at the value that reproduces the old behaviour do not
+    change the key, so caches and checkpoints made before them stay valid; other values do."""
+    from omegaconf import OmegaConf
+
+    from navhrl.stages.common import NEUTRAL, cache_key
+
+    cfg = _compose()
+    base = cache_key(cfg, "world", "camera", "explore")
+    without = OmegaConf.to_container(cfg, resolve=True)
+    del without["camera"]["wall_landmarks"]
+    assert ("camera", "wall_landmarks") in NEUTRAL
+    assert cache_key(OmegaConf.create(without), "world", "camera", "explore") == base
+    assert cache_key(_compose("camera.wall_landmarks=0.5"), "world", "camera", "explore") != base

@@ -204,3 +204,28 @@ def test_texel_index_is_inside_the_atlas() -> None:
         idx = r.texel_index(pos, torch.linspace(-3, 3, 32))
         assert idx.dtype == torch.int32
         assert int(idx.min()) >= 0 and int(idx.max()) < len(r.atlas.table)
+
+
+def test_wall_landmarks_make_the_place_along_a_wall_visible() -> None:
+    """The south wall's bands (and the north wall's checkerboard) mix two colours, and the
+    brightness noise scales all three channels alike, so without landmarks the chromaticity of
+    their columns is the same all along the wall; with them every wall's changes along it. The
+    other textures stay as they were."""
+    from navhrl.envs.textures import WALL_MATERIALS, make_textures
+
+    plain, marked = make_textures(0), make_textures(0, wall_landmarks=0.5)
+    assert torch.equal(make_textures(0, wall_landmarks=0.0).table, plain.table)
+    for name in ("floor", "backdrop"):
+        assert torch.equal(plain.images[name], marked.images[name])
+
+    def chroma_spread(atlas, name: str) -> float:
+        img = atlas.images[name].float() + 1e-3
+        chroma = img / img.sum(-1, keepdim=True)  # r, g, b shares of each texel
+        return float(chroma.mean(0).std(0).max())  # over columns, the most varying share
+
+    for name in ("wall_south", "wall_north"):  # (rounding to uint8 leaves a little)
+        assert chroma_spread(plain, name) < 0.01, name
+    for name in WALL_MATERIALS:
+        assert chroma_spread(marked, name) > 0.05, name
+    with pytest.raises(ValueError, match="wall_landmarks must be >= 0, got -1"):
+        make_textures(0, wall_landmarks=-1.0)

@@ -36,6 +36,8 @@ class PanoramaRenderer:
         texture_seed: seed of the procedural textures.
         texels_per_unit: wall texture resolution in texels per world unit.
         floor_texels_per_unit: floor texture resolution in texels per world unit.
+        wall_landmarks: strength of the colour patches along the walls (0: none; see
+            :func:`navhrl.envs.textures.make_textures`).
         chunk: robots ray-cast per pass (bounds the ``[segments, chunk, W]`` temporaries).
         pixel_chunk: robots textured per pass; small enough for the per-pixel buffers to stay in
             the CPU's L2 cache between the ~30 passes over them. Default: 16 per torch thread
@@ -56,6 +58,7 @@ class PanoramaRenderer:
         texture_seed: int = 0,
         texels_per_unit: float = 6.4,
         floor_texels_per_unit: float = 4.0,
+        wall_landmarks: float = 0.0,
         chunk: int = 64,
         pixel_chunk: int | None = None,
     ) -> None:
@@ -85,7 +88,9 @@ class PanoramaRenderer:
             math.ceil((y1 - y0) * floor_texels_per_unit),
             math.ceil((x1 - x0) * floor_texels_per_unit),
         )
-        self.atlas: TextureAtlas = make_textures(texture_seed, floor_shape=floor_shape).to(dev)
+        self.atlas: TextureAtlas = make_textures(
+            texture_seed, floor_shape=floor_shape, wall_landmarks=wall_landmarks
+        ).to(dev)
         self._packed: tuple[torch.Tensor, int, torch.Tensor] | None = None
         dev = self.device
         # column j looks at heading + fov_h/2 - (j + 0.5) * fov_h / width  (left to right)

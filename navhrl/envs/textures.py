@@ -120,15 +120,36 @@ class TextureAtlas:
         return TextureAtlas(self.table.to(device), self.offsets, self.shapes, self.images)
 
 
+def _landmarks(
+    images: dict[str, torch.Tensor], amount: float, gen: torch.Generator
+) -> dict[str, torch.Tensor]:
+    """Colour each wall texture by a smooth, non-periodic modulation along its columns (patches of
+    ~60 texels, ~9 units at 6.4 texels per unit): the place along a wall becomes visible. Without
+    it the south wall's bands do not change along the wall at all and the north wall's
+    checkerboard repeats every 5 units, so views tell ``y`` far better than ``x``."""
+    out = {}
+    for name, img in images.items():
+        h, w = img.shape[:2]
+        mod = torch.stack([_smooth_noise((1, w), (1, 9), gen)[0] for _ in range(3)], -1)  # [w, 3]
+        out[name] = (img.float() * (1 + amount * mod[None])).clamp(0, 255).to(torch.uint8)
+    return out
+
+
 def make_textures(
     seed: int = 0,
     wall_shape: tuple[int, int] = (64, 512),
     floor_shape: tuple[int, int] = (160, 240),
     backdrop_shape: tuple[int, int] = (20, 720),
+    wall_landmarks: float = 0.0,
 ) -> TextureAtlas:
-    """Generate the world's textures deterministically from ``seed``."""
+    """Generate the world's textures deterministically from ``seed`` (with ``wall_landmarks``
+    > 0: plus colour patches along the walls and obstacles, :func:`_landmarks`)."""
+    if wall_landmarks < 0:
+        raise ValueError(f"wall_landmarks must be >= 0, got {wall_landmarks}")
     gen = torch.Generator().manual_seed(int(seed))
     images = _wall_textures(*wall_shape, gen)
+    if wall_landmarks > 0:  # its own generator: the other textures stay as they were
+        images = _landmarks(images, wall_landmarks, torch.Generator().manual_seed(int(seed) + 1))
     images["floor"] = _floor_texture(*floor_shape, gen)
     images["backdrop"] = _backdrop_texture(*backdrop_shape, gen)
     offsets, shapes, parts, start = {}, {}, [], 0

@@ -36,6 +36,16 @@ def make_renderer(cfg: DictConfig) -> PanoramaRenderer:
 #: config entries that never change a cached artefact (how results are analysed, whether a run
 #: resumes)
 ANALYSIS_KEYS = ("analysis", "resume")
+#: options added after artefacts were cached, at the value that reproduces what was there
+#: before: left out of the hash, so adding an option does not orphan the caches and checkpoints
+NEUTRAL = {
+    ("camera", "wall_landmarks"): 0.0,
+    ("agent", "neighbour_subgoals"): False,
+    ("agent", "no_return"): False,
+    ("agent", "target_entry"): False,
+    ("agent", "action_repeat"): 1,
+}
+_ABSENT = object()
 
 
 def cache_key(cfg: DictConfig, *groups: str) -> str:
@@ -44,7 +54,11 @@ def cache_key(cfg: DictConfig, *groups: str) -> str:
     payload = {}
     for g in groups:
         values = OmegaConf.to_container(cfg[g], resolve=True)
-        payload[g] = {k: v for k, v in values.items() if k not in ANALYSIS_KEYS}
+        payload[g] = {
+            k: v
+            for k, v in values.items()
+            if k not in ANALYSIS_KEYS and NEUTRAL.get((g, k), _ABSENT) != v
+        }
     payload["format_version"] = FORMAT_VERSION
     text = json.dumps(payload, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
