@@ -48,7 +48,8 @@ def test_hrl_her_config_is_hrl_fast_with_the_diagnosis_settings() -> None:
     fast = agent_config(_compose("experiment=paper", "agent=hrl_fast"))
     assert (her.hindsight, her.loss_function, her.max_grad_norm) == (1, "smooth_l1", 10.0)
     assert her.low.updates_per_transition * her.low.batch_size == 32  # samples per env step
-    assert her.low.target_update == 1000 and her.target_subgoal
+    assert her.low.target_update == 1000 and her.target_subgoal and her.target_entry
+    assert her.action_repeat == 8 and fast.action_repeat == 1  # only the recipe repeats moves
     assert (her.envs, her.high, her.episodes) == (fast.envs, fast.high, fast.episodes)
 
 
