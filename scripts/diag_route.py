@@ -6,10 +6,12 @@ evaluation (the fixed start, ``agent.eval_episodes`` headings) twice: with the t
 with H_DQN replaced by a planner that picks the next node on the shortest path over the PC-GWR's
 edges whose straight centroid line stays in free space (lengths: the distances between the
 node regions' centroids; an oracle's use of the arena) to the target's node. If the
-planner reaches the target and H_DQN does not, the high level is the bottleneck.
+planner reaches the target and H_DQN does not, the high level is the bottleneck. ``--eps`` makes
+the low level act at random now and then (not the greedy evaluation): if that helps, the greedy
+low level is caught in loops.
 
-    python scripts/diag_route.py [--agent-dir outputs/cache/agents/<name>] agent=hrl_her \
-        agent.action_repeat=8 agent.neighbour_subgoals=true
+    python scripts/diag_route.py [--agent-dir outputs/cache/agents/<name>] [--eps 0.05] \
+        agent=hrl_her agent.action_repeat=8 agent.neighbour_subgoals=true
 """
 
 import json
@@ -49,9 +51,14 @@ def next_hops(centroid: torch.Tensor, edges: torch.Tensor, target: int) -> torch
 
 
 folder = None  # --agent-dir DIR: a run's agent folder (its config hash may predate new keys)
+eps = 0.0  # --eps E: the low level acts at random with probability E (not greedy: a diagnostic)
 overrides = sys.argv[1:]
-if overrides and overrides[0] == "--agent-dir":
-    folder, overrides = Path(overrides[1]), overrides[2:]
+while overrides and overrides[0] in ("--agent-dir", "--eps"):
+    if overrides[0] == "--agent-dir":
+        folder = Path(overrides[1])
+    else:
+        eps = float(overrides[1])
+    overrides = overrides[2:]
 register_configs()
 with initialize_config_dir(
     config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
@@ -75,6 +82,16 @@ ckpt = latest_checkpoint(folder / "checkpoints")
 if ckpt is None:
     raise SystemExit(f"no checkpoint under {folder}")
 trainer.load(ckpt)
+if eps > 0:
+    greedy_low = trainer.low.act
+    gen = torch.Generator().manual_seed(0)
+
+    def _noisy(td, explore):
+        a = greedy_low(td, False)
+        flip = torch.rand(a.shape, generator=gen) < eps
+        return torch.where(flip, torch.randint(8, a.shape, generator=gen), a)
+
+    trainer.low.act = _noisy
 res = {"checkpoint": str(ckpt), "episodes": trainer.episodes}
 row = trainer.evaluate()
 res["h_dqn"] = {k: row[k] for k in ("reward", "success", "length", "eval_option_success")}
