@@ -599,3 +599,15 @@ def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor)
         NavigationTrainer(
             cfg, make_env, cache.n_cells, 4, protos, target_node=3, target_entry=True, hindsight=2
         )
+
+
+def test_option_tracker_loads_states_from_before_the_last_node() -> None:
+    tracker = OptionTracker(2, 3, GAMMA)
+    tracker.moved(torch.tensor([4, 1]), torch.tensor([5, 1]))
+    state = tracker.state_dict()
+    assert state["last_node"].tolist() == [4, -1]
+    old = {k: v for k, v in state.items() if k != "last_node"}
+    tracker.load_state_dict(old)  # a checkpoint written before the field existed
+    assert tracker.last_node.tolist() == [-1, -1]
+    with pytest.raises(KeyError, match="OptionTracker state has no 'steps'"):
+        tracker.load_state_dict({k: v for k, v in state.items() if k != "steps"})

@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
+from navhrl.collectors.state_io import TensorFields
+
 __all__ = ["ActionRepeat", "hindsight_reward"]
 
 
@@ -33,7 +35,7 @@ def hindsight_reward(
     return head + gamma ** (n - 1) * reached
 
 
-class ActionRepeat:
+class ActionRepeat(TensorFields):
     """The in-flight repeated action of each of ``batch`` robots.
 
     Per robot: ``active``, the ``action`` being repeated, the decision's state ``start_cells``
@@ -125,10 +127,3 @@ class ActionRepeat:
         )
         self.active[idx] = False
         return out
-
-    def state_dict(self) -> dict[str, torch.Tensor]:
-        return {k: getattr(self, k).clone() for k in self._FIELDS}
-
-    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        for k in self._FIELDS:
-            getattr(self, k).copy_(state[k])

@@ -584,15 +584,9 @@ class NavigationTrainer:
         }
         for key, value in new.items():
             r[key] = torch.cat([value[:, None], r[key][:, :-1]], 1)
-        goal = info["next_node"]
-        entered = (goal != info["node"]) & ~info["collided"]
-        to_target = torch.zeros_like(entered)
-        if self.target_node is not None:  # the target's node is reached at the target only
-            to_target = info["at_target"] & ~info["collided"]
-            if not self.target_entry:  # entering the target's node does not reach it
-                entered = entered & (goal != self.target_node)
-            entered = entered | to_target
-            goal = torch.where(to_target, self.target_node, goal)
+        entered, goal, to_target = self._relabel_goal(
+            info["node"], info["next_node"], info["collided"], info["at_target"]
+        )
         # step k (k steps before this one) belongs to the relabeled episode if every later step
         # started outside the goal node (the state after step j is the start of step j - 1);
         # the target ends the episode, so every earlier step started away from it
@@ -620,20 +614,36 @@ class NavigationTrainer:
             batch_size=[n],
         )
 
+    def _relabel_goal(
+        self,
+        node: torch.Tensor,
+        next_node: torch.Tensor,
+        collided: torch.Tensor,
+        at_target: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Hindsight's goal for robots that moved from ``node`` to ``next_node``: ``(entered,
+        goal, to_target)``. A robot entered a goal when it reached a new node without a collision;
+        with ``target_node``, reaching the target counts as reaching the target's node, and
+        entering that node counts only with ``target_entry``."""
+        entered = (next_node != node) & ~collided
+        to_target = torch.zeros_like(entered)
+        if self.target_node is not None:
+            to_target = at_target & ~collided
+            if not self.target_entry:  # entering the target's node does not reach it
+                entered = entered & (next_node != self.target_node)
+            entered = entered | to_target
+            next_node = torch.where(to_target, self.target_node, next_node)
+        return entered, next_node, to_target
+
     def _decision_hindsight(self, info: dict[str, torch.Tensor]) -> TensorDict:
         """The decisions that ended by entering a new node (no collision), relabeled with that
-        node as their subgoal (with ``target_node``: reaching the target relabels to the
-        target's node, entering it does not): ``+0.2`` on the last of their ``n`` steps,
-        ``-0.01`` before, terminal (:func:`hindsight_reward`)."""
+        node as their subgoal (the target's node as :meth:`_relabel_goal` says): ``+0.2`` on the
+        last of their ``n`` steps, ``-0.01`` before, terminal (:func:`hindsight_reward`)."""
         dec, end = info["decisions"], info["decision_end"]
-        goal, collided = info["next_node"][end], info["collided"][end]
-        entered = (goal != info["decision_node"]) & ~collided
-        if self.target_node is not None:
-            to_target = info["at_target"][end] & ~collided
-            if not self.target_entry:  # entering the target's node does not reach it
-                entered = entered & (goal != self.target_node)
-            entered = entered | to_target
-            goal = torch.where(to_target, self.target_node, goal)
+        entered, goal, _ = self._relabel_goal(
+            info["decision_node"], info["next_node"][end], info["collided"][end],
+            info["at_target"][end],
+        )  # fmt: skip
         out = dec[entered].clone()
         n = out.shape[0]
         g = F.one_hot(goal[entered], self.n_nodes).float()

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict
 
+from navhrl.collectors.state_io import TensorFields
+
 __all__ = ["Rewards", "extrinsic_reward", "intrinsic_reward", "OptionTracker"]
 
 
@@ -63,7 +65,7 @@ def intrinsic_reward(
     return torch.where(collided, torch.full_like(out, rewards.collision), out)
 
 
-class OptionTracker:
+class OptionTracker(TensorFields):
     """The in-flight option of each of ``batch`` robots.
 
     Per robot: ``active``, the start state ``start_cells`` (s_0) and ``start_node``, the subgoal
@@ -153,14 +155,9 @@ class OptionTracker:
         self.active[idx] = False
         return out
 
-    def state_dict(self) -> dict[str, torch.Tensor]:
-        return {k: getattr(self, k).clone() for k in self._FIELDS}
-
-    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        for k in self._FIELDS:
-            if k == "last_node" and k not in state:  # checkpoints from before it existed
-                self.last_node.fill_(-1)
-                continue
-            getattr(self, k).copy_(state[k])
+    def _missing(self, key: str) -> None:
+        if key != "last_node":  # checkpoints from before it existed: no last node
+            super()._missing(key)
+        self.last_node.fill_(-1)
 
     _FIELDS = ("active", "start_cells", "start_node", "subgoal", "ret", "steps", "last_node")

@@ -19,7 +19,29 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
-__all__ = ["save_tree", "load_tree"]
+__all__ = ["save_tree", "load_tree", "TensorFields"]
+
+
+class TensorFields:
+    """``state_dict`` / ``load_state_dict`` over the per-robot tensors named in ``_FIELDS``
+    (copied in place, so devices and shapes stay). A field missing from an older state goes to
+    :meth:`_missing`, which raises unless a subclass knows its starting value."""
+
+    _FIELDS: tuple[str, ...] = ()
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {k: getattr(self, k).clone() for k in self._FIELDS}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for k in self._FIELDS:
+            if k in state:
+                getattr(self, k).copy_(state[k])
+            else:
+                self._missing(k)
+
+    def _missing(self, key: str) -> None:
+        raise KeyError(f"{type(self).__name__} state has no {key!r}")
+
 
 _KEY = "navhrl_tree"
 
