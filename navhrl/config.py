@@ -90,6 +90,7 @@ class EncoderConfig:
     hd_cells: int = 50
     baseline: bool = True
     baseline_cells: int = 30
+    place_sequences: str = "segment"
     seed: int = 0
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
 

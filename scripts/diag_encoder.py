@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 from navhrl.checkpoints import load_module, save_module
 from navhrl.config import register_configs
 from navhrl.modules import HierarchicalSFA
-from navhrl.stages.cells import NETWORKS, _sequences, make_encoder
+from navhrl.stages.cells import NETWORKS, _sequences, make_encoder, sequence_key
 from navhrl.stages.common import cache_key, exploration_dataset
 
 
@@ -50,7 +50,7 @@ def trained_network(
     if ckpt.is_file():
         return load_module(net, ckpt, expect=meta), None
     start = time.perf_counter()
-    net.fit(_sequences(splits[split]))
+    net.fit(_sequences(splits[split], sequence_key(cfg, name)))
     seconds = time.perf_counter() - start
     save_module(net, ckpt, meta)
     print(f"{name} network {ckpt.name}: trained in {seconds:.0f} s", flush=True)

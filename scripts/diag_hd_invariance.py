@@ -8,8 +8,8 @@ overrides (e.g. ``explore.speed=1.6``), then reports
   the mean over headings of the variance over positions, over the total variance (median and
   quartiles over the cells), for poses at least 5 from every wall and for all of them;
 - the held-out median / p90 orientation error of an HD-GWR fitted to exactly ``map.hd_nodes``
-  nodes on the HD cells of the turning + forward frames (``map.hd_frames: all``), as the maps
-  stage does it.
+  nodes on the HD cells of every ``map.subsample``-th frame of ``map.hd_frames`` (``all``: turning
+  + forward, ``forward``: the HD network's own), as the maps stage does it.
 
     python scripts/diag_hd_invariance.py --out outputs/diag/hd-speed1.6 explore.speed=1.6
 """
@@ -45,10 +45,11 @@ def position_share(x: torch.Tensor) -> dict:
 res = {"overrides": a.overrides, "train_seconds": train_s}
 res["position_share_far"] = position_share(act[far])
 res["position_share_all"] = position_share(act)
-# HD-GWR as the maps stage fits it: turning + forward frames, every map.subsample-th
+# HD-GWR as the maps stage fits it: every map.subsample-th frame of map.hd_frames
 step = int(cfg.map.subsample)
-pixels = torch.cat([splits[k]["pixels"][::step] for k in ("turning", "forward")])
-pose = torch.cat([splits[k]["pose"][::step] for k in ("turning", "forward")])
+names = ("turning", "forward") if cfg.map.hd_frames == "all" else ("forward",)
+pixels = torch.cat([splits[k]["pixels"][::step] for k in names])
+pose = torch.cat([splits[k]["pose"][::step] for k in names])
 cells = encode_frames(net, pixels)
 _, hd_kwargs = gwr_constants(cfg)
 hd = TopologicalMap.fit_to_size(

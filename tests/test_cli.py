@@ -133,3 +133,7 @@ def test_cache_key_leaves_out_options_at_their_neutral_value() -> None:
     assert ("camera", "wall_landmarks") in NEUTRAL
     assert cache_key(OmegaConf.create(without), "world", "camera", "explore") == base
     assert cache_key(_compose("camera.wall_landmarks=0.5"), "world", "camera", "explore") != base
+    enc = cache_key(cfg, "encoder")
+    del without["encoder"]["place_sequences"]
+    assert cache_key(OmegaConf.create(without), "encoder") == enc
+    assert cache_key(_compose("encoder.place_sequences=robot"), "encoder") != enc

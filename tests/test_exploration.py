@@ -99,3 +99,20 @@ def test_bad_spec_values() -> None:
         ExplorationSpec(turning_frames=-1)
     with pytest.raises(ValueError, match="at least one frame"):
         ExplorationSpec(turning_frames=0, forward_frames=0)
+
+
+def test_training_sequences_cut_by_segment_or_robot(splits) -> None:
+    from navhrl.stages.cells import _sequences
+
+    td = splits["turning"]
+    by_segment = _sequences(td, "segment")
+    by_robot = _sequences(td, "robot")
+    # per robot: one sequence each, its frames in time order, the segments of it joined
+    assert len(by_robot) == int(td["robot"].unique().numel())
+    assert len(by_segment) > len(by_robot)
+    assert torch.equal(torch.cat(by_robot), td["pixels"])
+    kept = torch.cat(by_segment)  # single-frame segments are dropped
+    _, counts = torch.unique_consecutive(td["segment"], return_counts=True)
+    assert kept.shape[0] == int(counts[counts >= 2].sum())
+    with pytest.raises(ValueError, match="'phase'"):
+        _sequences(td, "phase")

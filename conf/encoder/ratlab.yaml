@@ -13,6 +13,10 @@ place_cells: 30            # outputs of the place-cell network (paper: 30)
 hd_cells: 50               # outputs of the head-direction network (paper: 50)
 baseline: true             # also train the Figure 6a baseline on a plain RatLab walk
 baseline_cells: 30         # its number of outputs
+place_sequences: segment   # the place-cell network's SFA sequences: segment (each turn on the spot
+                           # alone: every function of position is equally slow) or robot (each
+                           # robot's turns in time order: the jumps between turns also count, so
+                           # smooth functions of position are the slowest; docs/navigation.md)
 seed: 0                    # training noise and ICA initialisation
 # analysis grid for firing maps (Figure 5) and entropies (Eq. 8)
 analysis:

@@ -21,7 +21,7 @@ from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
 from navhrl.viz import save_figure
 from navhrl.viz_cells import figure5, figure6
 
-__all__ = ["NETWORKS", "cells_stage", "make_encoder", "trained_encoders"]
+__all__ = ["NETWORKS", "cells_stage", "make_encoder", "sequence_key", "trained_encoders"]
 
 log = logging.getLogger(__name__)
 
@@ -50,11 +50,25 @@ def make_encoder(
     )
 
 
-def _sequences(split: TensorDict) -> list[torch.Tensor]:
-    """The split's frames cut at segment boundaries (segments shorter than 2 frames dropped)."""
-    _, counts = torch.unique_consecutive(split["segment"], return_counts=True)
+#: how a split's frames are cut into SFA training sequences
+SEQUENCE_KEYS = ("segment", "robot")
+
+
+def _sequences(split: TensorDict, by: str = "segment") -> list[torch.Tensor]:
+    """The split's frames cut into sequences (shorter than 2 frames dropped): at ``segment``
+    boundaries (each run of consecutive frames of one robot) or per ``robot`` (its frames of the
+    split in time order, across the gaps where it did something else)."""
+    if by not in SEQUENCE_KEYS:
+        raise ValueError(f"sequences must be cut by one of {SEQUENCE_KEYS}, got {by!r}")
+    _, counts = torch.unique_consecutive(split[by], return_counts=True)
     seqs = torch.split(split["pixels"], counts.tolist())
     return [s for s in seqs if s.shape[0] >= 2]
+
+
+def sequence_key(cfg: DictConfig, name: str) -> str:
+    """How network ``name``'s training frames are cut into sequences: the place-cell network by
+    ``encoder.place_sequences``, the others at segment boundaries."""
+    return str(cfg.encoder.place_sequences) if name == "place_cells" else "segment"
 
 
 def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[str, Any], Path]:
@@ -89,7 +103,7 @@ def _trained_encoders(
             nets[name] = load_module(net, path, expect=meta)
             log.info("loaded %s from %s", name, path)
             continue
-        seqs = _sequences(splits[split_name])
+        seqs = _sequences(splits[split_name], sequence_key(cfg, name))
         n_frames = sum(s.shape[0] for s in seqs)
         log.info(
             "training %s on %d %s frames (%d sequences)", name, n_frames, split_name, len(seqs)

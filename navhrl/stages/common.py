@@ -40,6 +40,7 @@ ANALYSIS_KEYS = ("analysis", "resume")
 #: before: left out of the hash, so adding an option does not orphan the caches and checkpoints
 NEUTRAL = {
     ("camera", "wall_landmarks"): 0.0,
+    ("encoder", "place_sequences"): "segment",
     ("agent", "neighbour_subgoals"): False,
     ("agent", "no_return"): False,
     ("agent", "target_entry"): False,
