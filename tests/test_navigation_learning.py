@@ -165,6 +165,12 @@ def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
             continue
         ok, why = learned(trainer, history)
         passed, tried = passed + ok, tried + 1
+        # every training episode is counted by exactly one evaluation row (the last one is at
+        # the end); the flat agent's rewards are the env's only, so a target episode returns +2
+        assert sum(r["train_episodes"] for r in history) == trainer.episodes
+        if kind == "ddqn":
+            hits = sum(r["train_success"] * r["train_episodes"] for r in history[1:])
+            assert round(hits) == sum(x > 1.5 for x in trainer.train_returns)
         reports.append(f"seed {seed}: {'ok' if ok else why}")
         if kind == "hrl" and ok:
             assert trainer.high.updates > 0 and len(trainer.subgoal_table) == len(history)

@@ -287,6 +287,8 @@ class NavigationTrainer:
         # training options since the last evaluation: ended, ended by reaching the subgoal,
         # ended by reaching a subgoal other than the start node (a real move)
         self._options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
+        # training episodes since the last evaluation: ended, ended at the target
+        self._episodes_ended = {"ended": 0, "at_target": 0}
         if self.hindsight:  # the latest steps of each robot, newest first
             b, k = cfg.envs, self.hindsight
             self._recent = {
@@ -555,6 +557,8 @@ class NavigationTrainer:
         n_done = int(done.sum())
         if n_done:
             self.train_returns += self._ep_return[done].tolist()
+            self._episodes_ended["ended"] += n_done
+            self._episodes_ended["at_target"] += int(info["at_target"][done].sum())
             self._ep_return[done] = 0.0
             self._ep_length[done] = 0
             self.episodes += n_done
@@ -787,6 +791,12 @@ class NavigationTrainer:
         # option statistics (HRL; NaN when none ended): the fraction of options that ended by
         # reaching their subgoal, overall and among "moves" (subgoal != the option's start node),
         # in these greedy episodes and in training since the previous evaluation
+        # training episodes from random starts that reached the target, since the previous
+        # evaluation (NaN before the first)
+        ended = self._episodes_ended
+        row["train_episodes"] = ended["ended"]
+        row["train_success"] = _ratio(ended["at_target"], ended["ended"])
+        self._episodes_ended = dict.fromkeys(ended, 0)
         for prefix, counts in (("eval", options), ("train", self._options)):
             row[f"{prefix}_options"] = counts["ended"]
             row[f"{prefix}_option_success"] = _ratio(counts["reached"], counts["ended"])
@@ -839,6 +849,7 @@ class NavigationTrainer:
                 "next_checkpoint": self.next_checkpoint,
             },
             "options": dict(self._options),
+            "episodes_ended": dict(self._episodes_ended),
             "recent": dict(self._recent) if self.hindsight else None,
             "ez": self.ez.state_dict() if self.ez is not None else None,
             "repeat": self.repeat.state_dict() if self.repeat is not None else None,
@@ -893,6 +904,8 @@ class NavigationTrainer:
             self.repeat.load_state_dict(state["repeat"])
         if "options" in state:  # checkpoints before the option statistics have none
             self._options = {k: int(v) for k, v in state["options"].items()}
+        if "episodes_ended" in state:  # nor those before the training success rate
+            self._episodes_ended = {k: int(v) for k, v in state["episodes_ended"].items()}
         self.history = [dict(r) for r in state["history"]]
         self.subgoal_table = [dict(r) for r in state["subgoal_table"]]
         self.last_trajectory = {k: list(v) for k, v in state["last_trajectory"].items()}
