@@ -16,7 +16,9 @@ baseline_cells: 30         # its number of outputs
 place_sequences: segment   # the place-cell network's SFA sequences: segment (each turn on the spot
                            # alone: every function of position is equally slow) or robot (each
                            # robot's turns in time order: the jumps between turns also count, so
-                           # smooth functions of position are the slowest; docs/navigation.md)
+                           # smooth functions of position are the slowest: localization 7.4 ->
+                           # 6.3 units, but the cells depend more on the heading and the low
+                           # level does worse; docs/navigation.md, "Session 6")
 seed: 0                    # training noise and ICA initialisation
 # analysis grid for firing maps (Figure 5) and entropies (Eq. 8)
 analysis:
