@@ -116,3 +116,18 @@ def test_training_sequences_cut_by_segment_or_robot(splits) -> None:
     assert kept.shape[0] == int(counts[counts >= 2].sum())
     with pytest.raises(ValueError, match="'phase'"):
         _sequences(td, "phase")
+
+
+def test_place_sequences_typo_names_the_config_key() -> None:
+    from omegaconf import OmegaConf
+
+    from navhrl.stages.cells import sequence_key
+
+    cfg = OmegaConf.create({"encoder": {"place_sequences": "robots"}})
+    with pytest.raises(ValueError, match=r"encoder.place_sequences .*'robots'"):
+        sequence_key(cfg, "place_cells")
+    assert sequence_key(cfg, "hd_cells") == "segment"
+    assert (
+        sequence_key(OmegaConf.create({"encoder": {"place_sequences": "robot"}}), "place_cells")
+        == "robot"
+    )

@@ -788,15 +788,15 @@ class NavigationTrainer:
             "loss_low": self.low.last_loss,
             "loss_high": self.high.last_loss if self.hierarchical else float("nan"),
         }
-        # option statistics (HRL; NaN when none ended): the fraction of options that ended by
-        # reaching their subgoal, overall and among "moves" (subgoal != the option's start node),
-        # in these greedy episodes and in training since the previous evaluation
         # training episodes from random starts that reached the target, since the previous
         # evaluation (NaN before the first)
         ended = self._episodes_ended
         row["train_episodes"] = ended["ended"]
         row["train_success"] = _ratio(ended["at_target"], ended["ended"])
         self._episodes_ended = dict.fromkeys(ended, 0)
+        # option statistics (HRL; NaN when none ended): the fraction of options that ended by
+        # reaching their subgoal, overall and among "moves" (subgoal != the option's start node),
+        # in these greedy episodes and in training since the previous evaluation
         for prefix, counts in (("eval", options), ("train", self._options)):
             row[f"{prefix}_options"] = counts["ended"]
             row[f"{prefix}_option_success"] = _ratio(counts["reached"], counts["ended"])

@@ -68,7 +68,12 @@ def _sequences(split: TensorDict, by: str = "segment") -> list[torch.Tensor]:
 def sequence_key(cfg: DictConfig, name: str) -> str:
     """How network ``name``'s training frames are cut into sequences: the place-cell network by
     ``encoder.place_sequences``, the others at segment boundaries."""
-    return str(cfg.encoder.place_sequences) if name == "place_cells" else "segment"
+    if name != "place_cells":
+        return "segment"
+    key = str(cfg.encoder.place_sequences)
+    if key not in SEQUENCE_KEYS:
+        raise ValueError(f"encoder.place_sequences must be one of {SEQUENCE_KEYS}, got {key!r}")
+    return key
 
 
 def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[str, Any], Path]:
