@@ -23,6 +23,7 @@ from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
 from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
+from navhrl.collectors.options import OptionTracker
 from navhrl.config import register_configs
 from navhrl.map_analysis import _blocked
 from navhrl.stages.navigate import agent_config, agent_folder, navigation_setup
@@ -108,6 +109,43 @@ trainer.high.act = lambda td, explore: hop.to(td["pc_node"].device)[td["pc_node"
 row = trainer.evaluate()
 res["planner"] = {k: row[k] for k in ("reward", "success", "length", "eval_option_success")}
 res["planner_nodes_robot0"] = sorted(set(trainer.last_trajectory["node"]))
+
+
+def homing(batches: int = 8, radius: float = 12.0) -> dict:
+    """The last leg alone: robots placed at random free poses within ``radius`` of the target
+    whose node is the target's, the subgoal forced to that node, L_DQN greedy: how many reach
+    the target point before the option times out (or they collide)."""
+    env, world, n = trainer.eval_env, setup["world"], trainer.cfg.eval_episodes
+    goal = torch.tensor(cfg.world.target, dtype=torch.float32)
+    trainer.high.act = lambda td, explore: torch.full(
+        td.shape, target, dtype=torch.long, device=td.device
+    )
+    gen = torch.Generator().manual_seed(1)
+    tried = reached = collided = 0
+    for _ in range(batches):
+        env.reset()
+        pool = world.sample_free(4000, 1.0, gen)
+        pool = pool[(pool - goal).norm(dim=-1) <= radius]
+        state = env.get_state()
+        state["pos"] = pool[:n].to(state["pos"])
+        state["heading"] = (torch.randint(8, (n,), generator=gen) * (torch.pi / 4)).to(
+            state["heading"]
+        )
+        env.set_state(state)
+        obs = env.observe()
+        active = obs["pc_node"].reshape(-1) == target
+        tried += int(active.sum())
+        tracker = OptionTracker(n, trainer.n_cells, trainer.cfg.gamma, trainer.device, trainer.smdp)
+        repeat = trainer._action_repeat(n)
+        while bool(active.any()):
+            info, obs = trainer._step(env, obs, tracker, False, repeat)
+            reached += int((active & info["at_target"]).sum())
+            collided += int((active & info["collided"]).sum())
+            active &= ~(info["done"] | info["option_end"])
+    return {"starts": tried, "reached_target": reached, "collided": collided}
+
+
+res["homing"] = homing()
 print(json.dumps(res, indent=1))
 traj = trainer.last_trajectory
 legs = [
