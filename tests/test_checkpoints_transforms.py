@@ -78,8 +78,10 @@ def test_encoders_as_transforms_pass_check_env_specs(trained) -> None:
     td = env.rollout(5)
     assert td["next", "place_cells"].shape == (3, 5, 5)
     assert td["next", "hd_cells"].shape == (3, 5, 4)
-    # the transform computes exactly what the network computes on the frames
-    assert torch.allclose(td["next", "place_cells"], trained["place"](td["next", "pixels"]))
+    # the transform computes what the network computes on the frames (up to float32 rounding:
+    # the env encodes 3 frames per step, the direct call all 15 at once; cells are O(1-10))
+    direct = trained["place"](td["next", "pixels"])
+    assert torch.allclose(td["next", "place_cells"], direct, rtol=1e-4, atol=1e-4)
 
 
 def test_untrained_encoder_in_env_is_a_clear_error() -> None:
