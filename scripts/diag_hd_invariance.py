@@ -23,7 +23,7 @@ from navhrl.cell_analysis import encode_frames, pose_grid, probe
 from navhrl.map_analysis import orientation_error, preferred_headings
 from navhrl.modules import TopologicalMap
 from navhrl.stages.common import make_renderer
-from navhrl.stages.maps import gwr_constants
+from navhrl.stages.maps import _frames, gwr_constants
 
 a, cfg, out, splits = setup()
 net, train_s = trained_network(cfg, "hd_cells", splits)
@@ -46,10 +46,8 @@ res = {"overrides": a.overrides, "train_seconds": train_s}
 res["position_share_far"] = position_share(act[far])
 res["position_share_all"] = position_share(act)
 # HD-GWR as the maps stage fits it: every map.subsample-th frame of map.hd_frames
-step = int(cfg.map.subsample)
 names = ("turning", "forward") if cfg.map.hd_frames == "all" else ("forward",)
-pixels = torch.cat([splits[k]["pixels"][::step] for k in names])
-pose = torch.cat([splits[k]["pose"][::step] for k in names])
+pixels, pose = _frames(splits, names, int(cfg.map.subsample))
 cells = encode_frames(net, pixels)
 _, hd_kwargs = gwr_constants(cfg)
 hd = TopologicalMap.fit_to_size(

@@ -4,7 +4,7 @@ Trains (or loads) the place-cell network of ``experiment=paper`` plus the given 
 (e.g. ``encoder.place_sequences=robot``), fits a PC-GWR of exactly ``map.nodes`` nodes on the place
 cells of every ``map.subsample``-th turning + forward frame (as the maps stage does), and writes to
 ``--out``: the pose-grid cache of these cells and nodes (``pose_cache-0.5.safetensors``, for
-``diag_regions.py``, ``diag_legs.py`` and ``diag_low_level.py --nodesrc cache``) and
+``diag_regions.py`` and ``diag_low_level.py --nodesrc cache``) and
 ``place_map.json`` with the median localization error on that grid (distance from each free grid
 pose to the centroid of the grid poses its node wins; the maps stage measures the same on its
 coarser analysis grid, from the exploration's centroids).
@@ -14,7 +14,6 @@ coarser analysis grid, from the exploration's centroids).
 
 import json
 
-import torch
 from diag_encoder import setup, trained_network
 
 from navhrl.cell_analysis import encode_frames
@@ -22,13 +21,11 @@ from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.map_analysis import localization_error, node_regions
 from navhrl.modules import TopologicalMap
 from navhrl.stages.common import make_renderer
-from navhrl.stages.maps import gwr_constants
+from navhrl.stages.maps import _frames, gwr_constants
 
 a, cfg, out, splits = setup()
 net, train_s = trained_network(cfg, "place_cells", splits)
-step = int(cfg.map.subsample)
-pixels = torch.cat([splits[k]["pixels"][::step] for k in ("turning", "forward")])
-pose = torch.cat([splits[k]["pose"][::step] for k in ("turning", "forward")])
+pixels, pose = _frames(splits, ("turning", "forward"), int(cfg.map.subsample))
 cells = encode_frames(net, pixels)
 pc_kwargs, _ = gwr_constants(cfg)
 pc = TopologicalMap.fit_to_size(
