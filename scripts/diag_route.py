@@ -22,11 +22,11 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
+from navhrl.collectors.navigation import latest_checkpoint
 from navhrl.collectors.options import OptionTracker
 from navhrl.config import register_configs
 from navhrl.map_analysis import _blocked
-from navhrl.stages.navigate import agent_config, agent_folder, navigation_setup
+from navhrl.stages.navigate import agent_config, agent_folder, make_trainer, navigation_setup
 
 
 def next_hops(centroid: torch.Tensor, edges: torch.Tensor, target: int) -> torch.Tensor:
@@ -68,16 +68,7 @@ with initialize_config_dir(
 torch.set_num_threads(1)
 agent = agent_config(cfg)
 setup = navigation_setup(cfg)
-trainer = NavigationTrainer(
-    agent, setup["make_env"], setup["n_cells"], setup["n_nodes"], setup["node_cells"],
-    setup["cell_stats"], cfg.device, False, smdp=agent.smdp,
-    mask_current_node=agent.mask_current_node, timeout_ends_episode=agent.timeout_ends_episode,
-    hindsight=agent.hindsight, explore_repeat=agent.explore_repeat,
-    action_repeat=agent.action_repeat, no_return=agent.no_return,
-    target_entry=agent.target_entry,
-    target_node=setup["target_node"] if agent.target_subgoal else None,
-    subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
-)  # fmt: skip
+trainer = make_trainer(cfg, agent, setup, False)
 folder = folder or agent_folder(cfg)
 ckpt = latest_checkpoint(folder / "checkpoints")
 if ckpt is None:

@@ -47,6 +47,7 @@ from navhrl.viz_navigation import figure9, figure10
 __all__ = [
     "navigate_stage",
     "navigation_setup",
+    "make_trainer",
     "navigation_env_kwargs",
     "agent_config",
     "agent_folder",
@@ -223,10 +224,12 @@ def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         return _navigate(cfg, agent, setup, folder, run_dir)
 
 
-def _navigate(
-    cfg: DictConfig, agent: AgentConfig, setup: dict[str, Any], folder: Path, run_dir: Path
-) -> dict[str, Any]:
-    trainer = NavigationTrainer(
+def make_trainer(
+    cfg: DictConfig, agent: AgentConfig, setup: dict[str, Any], progress: bool
+) -> NavigationTrainer:
+    """The stage's :class:`NavigationTrainer` for ``agent`` on ``setup`` (from
+    :func:`navigation_setup`), with every ``agent.*`` rule the config sets."""
+    return NavigationTrainer(
         agent,
         setup["make_env"],
         setup["n_cells"],
@@ -234,7 +237,7 @@ def _navigate(
         setup["node_cells"],
         setup["cell_stats"],
         cfg.device,
-        cfg.progress,
+        progress,
         smdp=agent.smdp,
         mask_current_node=agent.mask_current_node,
         timeout_ends_episode=agent.timeout_ends_episode,
@@ -246,6 +249,12 @@ def _navigate(
         target_node=setup["target_node"] if agent.target_subgoal else None,
         subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
     )
+
+
+def _navigate(
+    cfg: DictConfig, agent: AgentConfig, setup: dict[str, Any], folder: Path, run_dir: Path
+) -> dict[str, Any]:
+    trainer = make_trainer(cfg, agent, setup, cfg.progress)
     ckpt_dir = folder / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     link = run_dir / "checkpoints"
