@@ -174,6 +174,17 @@ def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
         reports.append(f"seed {seed}: {'ok' if ok else why}")
         if kind == "hrl" and ok:
             assert trainer.high.updates > 0 and len(trainer.subgoal_table) == len(history)
+        if ok:  # the evaluation's discounted sums: the +2 arrives on the last of T steps
+            ep = trainer.last_episodes
+            won, steps = ep["success"], ep["length"][ep["success"]].double()
+            assert bool(won.any())
+            expected = 2.0 * trainer.cfg.gamma ** (steps - 1)
+            torch.testing.assert_close(
+                ep["discounted_env_return"][won].double(), expected, rtol=1e-5, atol=1e-6
+            )
+            most = (1 - trainer.cfg.gamma**steps) / (1 - trainer.cfg.gamma)  # a change per step
+            changes = ep["discounted_node_changes"][won].double()
+            assert bool((changes >= 0).all() and (changes <= most + 1e-6).all())
         if passed >= need or passed + runs - tried < need:
             break
     print(f"{kind}:", "; ".join(r[:200] for r in reports))

@@ -276,6 +276,9 @@ class NavigationTrainer:
         self.history: list[dict[str, Any]] = []
         self.subgoal_table: list[dict[str, Any]] = []
         self.last_trajectory: dict[str, list] = {}
+        #: the last evaluation per episode: start poses ``[n, 3]``, success, length, and the
+        #: ``gamma^t``-discounted sums of the env's rewards and of the PC-GWR node changes
+        self.last_episodes: dict[str, torch.Tensor] = {}
         self.next_eval = 0
         self.next_checkpoint = cfg.checkpoint_every
         self._obs: TensorDictBase | None = None
@@ -744,7 +747,8 @@ class NavigationTrainer:
     def evaluate(self) -> dict[str, Any]:
         """Greedy episodes from the fixed start (one per eval robot, the same start headings at
         every evaluation): mean extrinsic reward, success rate, mean length; robot 0's
-        trajectory is kept in :attr:`last_trajectory` (poses, nodes, subgoals)."""
+        trajectory is kept in :attr:`last_trajectory` (poses, nodes, subgoals), every episode's
+        start pose, success, length and discounted returns in :attr:`last_episodes`."""
         start = time.perf_counter()
         env, n = self.eval_env, self.cfg.eval_episodes
         env.set_seed(self.cfg.seed + 10_000)
@@ -755,6 +759,12 @@ class NavigationTrainer:
         ret = torch.zeros(n, device=self.device)
         length = torch.zeros(n, dtype=torch.long, device=self.device)
         success = torch.zeros(n, dtype=torch.bool, device=self.device)
+        starts = obs["pose"].clone()
+        # discounted sums per episode (gamma^t, t = env steps): the env's reward (+2 / -1) and
+        # the PC-GWR node changes, whatever the agent's own reward makes of them
+        discount = torch.ones(n, device=self.device)
+        env_value = torch.zeros(n, device=self.device)
+        change_value = torch.zeros(n, device=self.device)
         traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
         options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
         while bool(active.any()):
@@ -767,10 +777,22 @@ class NavigationTrainer:
                 traj["node"].append(int(info["next_node"][0]))
                 traj["subgoal"].append(int(info["goal"][0]) if self.hierarchical else -1)
             ret += torch.where(active, info["r_e"], torch.zeros_like(ret))
+            changed = (info["next_node"] != info["node"]).float()
+            env_r = info["r_e"] - self.rewards.node_change * changed
+            env_value += torch.where(active, discount * env_r, torch.zeros_like(ret))
+            change_value += torch.where(active, discount * changed, torch.zeros_like(ret))
+            discount = torch.where(active, discount * self.cfg.gamma, discount)
             length += active.long()
             success |= active & info["at_target"]
             active &= ~info["done"]
         self.last_trajectory = traj
+        self.last_episodes = {
+            "start": starts,
+            "success": success,
+            "length": length,
+            "discounted_env_return": env_value,
+            "discounted_node_changes": change_value,
+        }
         self.timings["eval"] += time.perf_counter() - start
         row = {
             "episode": self.episodes,
