@@ -173,6 +173,7 @@ class AgentConfig:
     target_subgoal: bool = True
     neighbour_subgoals: bool = False
     no_return: bool = False
+    no_hub_subgoals: bool = False
     target_entry: bool = True
     high: LevelConfig = field(default_factory=LevelConfig)
     low: LevelConfig = field(default_factory=LevelConfig)

@@ -574,6 +574,38 @@ def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
         )
 
 
+def test_no_hub_subgoals_masks_a_node_linked_to_most_of_the_map(corridor) -> None:
+    """On the star 0-1, 0-2, 0-3 plus 2-3, node 0 (degree 3 > 4 // 2) is a hub: never a
+    subgoal where another neighbour remains (from 2 and 3), kept where it is the only one (from
+    1), and kept as the target's node from itself. Without the rule the mask is the plain
+    neighbour mask."""
+    world, cache = corridor
+    make_env = env_factory(cache, 4, world, step_size=0.5)
+    star = torch.tensor([[0, 1], [0, 2], [0, 3], [2, 3]])
+    nodes = torch.tensor([0, 1, 2, 3])
+    plain = NavigationTrainer(
+        small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=star
+    )._subgoal_mask(nodes)
+    trainer = NavigationTrainer(
+        small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=star, no_hub_subgoals=True
+    )
+    assert trainer.hubs.tolist() == [True, False, False, False]
+    assert trainer._subgoal_mask(nodes).tolist() == [
+        [False, True, True, True],  # from the hub: its neighbours
+        [True, False, False, False],  # the hub is node 1's only neighbour
+        [False, False, False, True],  # not the hub: 3 remains
+        [False, False, True, False],
+    ]
+    assert plain[2].tolist() == [True, False, False, True]
+    targeted = NavigationTrainer(
+        small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=star, no_hub_subgoals=True,
+        target_node=0,
+    )  # fmt: skip
+    assert targeted._subgoal_mask(nodes)[0, 0]  # the target's node from itself
+    with pytest.raises(ValueError, match="no_hub_subgoals needs subgoal_edges"):
+        NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, no_hub_subgoals=True)
+
+
 def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor) -> None:
     """With ``target_entry``, an option towards the target's node (3) from node 2 ends on
     entering it (+0.2); the next one, started inside it, ends at the target. Hindsight relabels

@@ -27,6 +27,9 @@ neighbour_subgoals: false    # H_DQN picks only map neighbours of its node (PC-G
                              # the paper, whose H_DQN learns reachability from failed options)
 no_return: false             # H_DQN never picks the node the robot came from (no ping-pong across a
                              # region border, one step per option; not in the paper)
+no_hub_subgoals: false       # with neighbour_subgoals: a node linked to more than half of the
+                             # map (a hub, whose region has fragments along the walls) is never a
+                             # subgoal (not in the paper; docs/navigation.md, "Session 7")
 explore_repeat: 1            # L_DQN's random actions repeat n ~ zeta(2) <= this many steps
                              # (ez-greedy, Dabney et al. 2021; not in the paper; 1: off)
 action_repeat: 1             # L_DQN's compass move repeats up to this many steps, stopping when the

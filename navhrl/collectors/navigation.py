@@ -175,6 +175,12 @@ class NavigationTrainer:
             by ``gamma^n`` (:mod:`navhrl.collectors.action_repeat`; frame-skip, Mnih et al.
             2015). Not in the paper; 1 (default): a decision every step. Hindsight then
             relabels the last decision only (``hindsight`` must be 0 or 1).
+        no_hub_subgoals: with ``subgoal_edges``, a node linked to more than half of the map's
+            nodes (a hub) is never a subgoal, except the target's node or where a node has no
+            other neighbour. The PC-GWR of the paper world has one (degree 13 of 13): its
+            prototype wins atypical views along the walls everywhere, so its region has
+            fragments next to most nodes, and L_DQN "reaches" it by heading for a wall
+            (docs/navigation.md, "Session 7"). Not in the paper; default False.
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
             (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
@@ -200,6 +206,7 @@ class NavigationTrainer:
         action_repeat: int = 1,
         no_return: bool = False,
         target_entry: bool = False,
+        no_hub_subgoals: bool = False,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -223,6 +230,7 @@ class NavigationTrainer:
             raise ValueError(
                 "no_return restricts H_DQN's choice by its mask: set mask_current_node"
             )
+        self.hubs = self._hubs() if no_hub_subgoals and self.hierarchical else None
         self.rewards = Rewards(
             **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
         )
@@ -349,13 +357,23 @@ class NavigationTrainer:
             raise ValueError(f"subgoal_edges leave nodes {lonely} without a neighbour")
         return adj.to(self.device)
 
+    def _hubs(self) -> torch.Tensor:
+        """``[n_nodes]`` the nodes linked to more than half of the map (``no_hub_subgoals``)."""
+        if self.neighbours is None:
+            raise ValueError("no_hub_subgoals needs subgoal_edges (agent.neighbour_subgoals)")
+        return self.neighbours.sum(1) > self.n_nodes // 2
+
     def _subgoal_mask(self, node: torch.Tensor, last: torch.Tensor | None = None) -> torch.Tensor:
         """Allowed subgoals ``[n, n_nodes]``: every node but the current one, or with
         ``subgoal_edges`` its map neighbours only (the target's node stays allowed from itself:
         reaching it means reaching the target); with ``no_return``, not the robots' ``last``
-        nodes either (``[n]``, ``-1``: none) where another subgoal remains."""
+        nodes either (``[n]``, ``-1``: none) where another subgoal remains; with
+        ``no_hub_subgoals``, no hub either where another neighbour remains."""
         if self.neighbours is not None:
             mask = self.neighbours[node]  # advanced indexing: a copy
+            if self.hubs is not None:
+                kept = mask & ~self.hubs
+                mask = torch.where(kept.any(1, keepdim=True), kept, mask)
         else:
             mask = F.one_hot(node, self.n_nodes) == 0
         if self.target_node is not None:

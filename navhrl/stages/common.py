@@ -43,6 +43,7 @@ NEUTRAL = {
     ("encoder", "place_sequences"): "segment",
     ("agent", "neighbour_subgoals"): False,
     ("agent", "no_return"): False,
+    ("agent", "no_hub_subgoals"): False,
     ("agent", "target_entry"): False,
     ("agent", "action_repeat"): 1,
 }

@@ -245,6 +245,7 @@ def make_trainer(
         explore_repeat=agent.explore_repeat,
         action_repeat=agent.action_repeat,
         no_return=agent.no_return,
+        no_hub_subgoals=agent.no_hub_subgoals,
         target_entry=agent.target_entry,
         target_node=setup["target_node"] if agent.target_subgoal else None,
         subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
