@@ -577,7 +577,7 @@ def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
 def test_no_hub_subgoals_masks_a_node_linked_to_most_of_the_map(corridor) -> None:
     """On the star 0-1, 0-2, 0-3 plus 2-3, node 0 (degree 3 > 4 // 2) is a hub: never a
     subgoal where another neighbour remains (from 2 and 3), kept where it is the only one (from
-    1), and kept as the target's node from itself. Without the rule the mask is the plain
+    1), and no hub at all when it is the target's node. Without the rule the mask is the plain
     neighbour mask."""
     world, cache = corridor
     make_env = env_factory(cache, 4, world, step_size=0.5)
@@ -601,7 +601,8 @@ def test_no_hub_subgoals_masks_a_node_linked_to_most_of_the_map(corridor) -> Non
         small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=star, no_hub_subgoals=True,
         target_node=0,
     )  # fmt: skip
-    assert targeted._subgoal_mask(nodes)[0, 0]  # the target's node from itself
+    assert not targeted.hubs.any()  # the target's node stays a subgoal
+    assert targeted._subgoal_mask(nodes)[0, 0] and targeted._subgoal_mask(nodes)[2, 0]
     with pytest.raises(ValueError, match="no_hub_subgoals needs subgoal_edges"):
         NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, no_hub_subgoals=True)
 

@@ -358,10 +358,14 @@ class NavigationTrainer:
         return adj.to(self.device)
 
     def _hubs(self) -> torch.Tensor:
-        """``[n_nodes]`` the nodes linked to more than half of the map (``no_hub_subgoals``)."""
+        """``[n_nodes]`` the nodes linked to more than half of the map (``no_hub_subgoals``), but
+        not the target's node: it must stay reachable."""
         if self.neighbours is None:
             raise ValueError("no_hub_subgoals needs subgoal_edges (agent.neighbour_subgoals)")
-        return self.neighbours.sum(1) > self.n_nodes // 2
+        hubs = self.neighbours.sum(1) > self.n_nodes // 2
+        if self.target_node is not None:
+            hubs[self.target_node] = False
+        return hubs
 
     def _subgoal_mask(self, node: torch.Tensor, last: torch.Tensor | None = None) -> torch.Tensor:
         """Allowed subgoals ``[n, n_nodes]``: every node but the current one, or with
