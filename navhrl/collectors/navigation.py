@@ -230,7 +230,8 @@ class NavigationTrainer:
             raise ValueError(
                 "no_return restricts H_DQN's choice by its mask: set mask_current_node"
             )
-        self.hubs = self._hubs() if no_hub_subgoals and self.hierarchical else None
+        drop_hubs = no_hub_subgoals and self.hierarchical
+        self.hubs, self.neighbours = self._without_hubs() if drop_hubs else (None, self.neighbours)
         self.rewards = Rewards(
             **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
         )
@@ -357,27 +358,27 @@ class NavigationTrainer:
             raise ValueError(f"subgoal_edges leave nodes {lonely} without a neighbour")
         return adj.to(self.device)
 
-    def _hubs(self) -> torch.Tensor:
-        """``[n_nodes]`` the nodes linked to more than half of the map (``no_hub_subgoals``), but
-        not the target's node: it must stay reachable."""
+    def _without_hubs(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``no_hub_subgoals``: the hubs ``[n_nodes]`` (nodes linked to more than half of the
+        map, but never the target's node: it must stay reachable) and the subgoal adjacency
+        without them (a node whose only neighbours are hubs keeps them)."""
         if self.neighbours is None:
             raise ValueError("no_hub_subgoals needs subgoal_edges (agent.neighbour_subgoals)")
         hubs = self.neighbours.sum(1) > self.n_nodes // 2
         if self.target_node is not None:
             hubs[self.target_node] = False
-        return hubs
+        kept = self.neighbours & ~hubs
+        return hubs, torch.where(kept.any(1, keepdim=True), kept, self.neighbours)
 
     def _subgoal_mask(self, node: torch.Tensor, last: torch.Tensor | None = None) -> torch.Tensor:
         """Allowed subgoals ``[n, n_nodes]``: every node but the current one, or with
         ``subgoal_edges`` its map neighbours only (the target's node stays allowed from itself:
         reaching it means reaching the target); with ``no_return``, not the robots' ``last``
         nodes either (``[n]``, ``-1``: none) where another subgoal remains; with
-        ``no_hub_subgoals``, no hub either where another neighbour remains."""
+        ``no_hub_subgoals``, no hub either where another neighbour remains (in
+        :attr:`neighbours`)."""
         if self.neighbours is not None:
             mask = self.neighbours[node]  # advanced indexing: a copy
-            if self.hubs is not None:
-                kept = mask & ~self.hubs
-                mask = torch.where(kept.any(1, keepdim=True), kept, mask)
         else:
             mask = F.one_hot(node, self.n_nodes) == 0
         if self.target_node is not None:
@@ -457,6 +458,7 @@ class NavigationTrainer:
             "next_cells": next_cells,
             "next_node": next_node,
             "r_e": r_e,
+            "env_reward": env_reward,
             "terminated": terminated,
             "done": done,
             "collided": collided,
@@ -782,9 +784,8 @@ class NavigationTrainer:
         length = torch.zeros(n, dtype=torch.long, device=self.device)
         success = torch.zeros(n, dtype=torch.bool, device=self.device)
         starts = obs["pose"].clone()
-        # discounted sums per episode (gamma^t, t = env steps): the env's reward (+2 / -1) and
-        # the PC-GWR node changes, whatever the agent's own reward makes of them
-        discount = torch.ones(n, device=self.device)
+        # discounted sums per episode (gamma^t, t = env steps = length so far): the env's reward
+        # (+2 / -1) and the PC-GWR node changes, whatever the agent's own reward makes of them
         env_value = torch.zeros(n, device=self.device)
         change_value = torch.zeros(n, device=self.device)
         traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
@@ -799,11 +800,9 @@ class NavigationTrainer:
                 traj["node"].append(int(info["next_node"][0]))
                 traj["subgoal"].append(int(info["goal"][0]) if self.hierarchical else -1)
             ret += torch.where(active, info["r_e"], torch.zeros_like(ret))
-            changed = (info["next_node"] != info["node"]).float()
-            env_r = info["r_e"] - self.rewards.node_change * changed
-            env_value += torch.where(active, discount * env_r, torch.zeros_like(ret))
-            change_value += torch.where(active, discount * changed, torch.zeros_like(ret))
-            discount = torch.where(active, discount * self.cfg.gamma, discount)
+            discount = torch.where(active, self.cfg.gamma ** length.float(), 0.0)
+            env_value += discount * info["env_reward"]
+            change_value += discount * (info["next_node"] != info["node"]).float()
             length += active.long()
             success |= active & info["at_target"]
             active &= ~info["done"]
