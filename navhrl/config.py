@@ -170,6 +170,7 @@ class AgentConfig:
     hindsight: int = 0
     explore_repeat: int = 1
     action_repeat: int = 1
+    discount_unit: str = "step"
     target_subgoal: bool = True
     neighbour_subgoals: bool = False
     no_return: bool = False

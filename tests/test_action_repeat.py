@@ -1,6 +1,7 @@
 """Repeated low-level actions (``action_repeat``): how long a decision lasts, what its L_DQN
-transition holds (the discounted return, ``gamma^n``), hindsight over a decision, and the
-checks of bad settings. The corridor's nodes are bands of 2.5 units; a step is 0.5 units."""
+transition holds (the discounted return, ``gamma^n``; or one ``gamma`` per decision), hindsight
+over a decision, and the checks of bad settings. The corridor's nodes are bands of 2.5 units; a
+step is 0.5 units."""
 
 from __future__ import annotations
 
@@ -114,6 +115,30 @@ def test_reaching_the_subgoal_or_colliding_ends_the_decision(corridor) -> None:
     assert bool(td["next", "terminated"][0, 0])
 
 
+def test_discount_per_decision_sums_the_steps_and_counts_decisions_in_m(corridor) -> None:
+    """``discount_unit="decision"``, repeat 2, from x = 0.5 east towards node 1 (x >= 2.5): two
+    decisions of two steps; the option's M is 2 decisions (4 env steps), its node change falls
+    in decision 1 (discounted once), each decision's steps are summed undiscounted."""
+    trainer = _trainer(corridor, repeat=2, hindsight=1, discount_unit="decision")
+    infos = _walk(trainer, (0.5, 2.0), [0] * 8, subgoal=1, steps=4)
+    assert [i["decisions"].shape[0] for i in infos] == [0, 1, 0, 1]
+    first, second = infos[1]["decisions"], infos[3]["decisions"]
+    assert math.isclose(float(first["next", "reward"][0, 0]), 2 * STEP, rel_tol=1e-6)
+    assert math.isclose(float(second["next", "reward"][0, 0]), STEP + REACHED, rel_tol=1e-6)
+    assert int(first["steps_to_next_obs"][0, 0]) == int(second["steps_to_next_obs"][0, 0]) == 1
+    high = infos[3]["high"]
+    assert high.shape == (1,) and int(high["option_steps"][0, 0]) == 4  # env steps
+    assert int(high["steps_to_next_obs"][0, 0]) == 2  # gamma^M, M = decisions
+    assert math.isclose(float(high["next", "reward"][0, 0]), -0.05 * GAMMA, rel_tol=1e-6)
+    her = trainer._decision_hindsight(infos[3])  # the same decision towards node 1: undiscounted
+    assert math.isclose(float(her["next", "reward"][0, 0]), STEP + REACHED, rel_tol=1e-6)
+    # per env step (the default) the same walk: M = 4 steps, the change on step 4
+    trainer = _trainer(corridor, repeat=2, hindsight=1)
+    high = _walk(trainer, (0.5, 2.0), [0] * 8, subgoal=1, steps=4)[3]["high"]
+    assert int(high["steps_to_next_obs"][0, 0]) == 4
+    assert math.isclose(float(high["next", "reward"][0, 0]), -0.05 * GAMMA**3, rel_tol=1e-6)
+
+
 def test_flat_agent_decisions_carry_extrinsic_rewards(corridor) -> None:
     trainer = _trainer(corridor, repeat=8, kind="ddqn")
     infos = _walk(trainer, (5.0, 2.0), [0] * 8, subgoal=0, steps=2)  # target within 2 at x = 6
@@ -121,6 +146,10 @@ def test_flat_agent_decisions_carry_extrinsic_rewards(corridor) -> None:
     assert set(td.keys()) == {"place_cells", "action", "steps_to_next_obs", "next"}
     assert math.isclose(float(td["next", "reward"][0, 0]), GAMMA * 2.0, rel_tol=1e-6)
     assert int(td["steps_to_next_obs"][0, 0]) == 2 and bool(td["next", "terminated"][0, 0])
+    trainer = _trainer(corridor, repeat=8, kind="ddqn", discount_unit="decision")
+    td = _walk(trainer, (5.0, 2.0), [0] * 8, subgoal=0, steps=2)[1]["decisions"]
+    assert math.isclose(float(td["next", "reward"][0, 0]), 2.0, rel_tol=1e-6)  # summed
+    assert int(td["steps_to_next_obs"][0, 0]) == 1
 
 
 def test_training_and_greedy_evaluation_run_with_repeats(corridor) -> None:
@@ -139,6 +168,7 @@ def test_training_and_greedy_evaluation_run_with_repeats(corridor) -> None:
         ({"action_repeat": 0}, "action_repeat must be >= 1, got 0"),
         ({"action_repeat": 4, "hindsight": 3}, "hindsight 0 or 1, got explore_repeat=1, hind"),
         ({"action_repeat": 4, "explore_repeat": 5}, "explore_repeat=5"),
+        ({"discount_unit": "episode"}, "discount_unit must be 'step' or 'decision', got 'episode'"),
     ],
 )
 def test_bad_repeat_settings_are_rejected(corridor, kw, message) -> None:

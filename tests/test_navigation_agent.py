@@ -634,7 +634,7 @@ def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor)
         )
 
 
-def test_option_tracker_loads_states_from_before_the_last_node() -> None:
+def test_option_tracker_loads_states_from_before_the_last_node_and_decisions() -> None:
     tracker = OptionTracker(2, 3, GAMMA)
     tracker.moved(torch.tensor([4, 1]), torch.tensor([5, 1]))
     state = tracker.state_dict()
@@ -642,5 +642,8 @@ def test_option_tracker_loads_states_from_before_the_last_node() -> None:
     old = {k: v for k, v in state.items() if k != "last_node"}
     tracker.load_state_dict(old)  # a checkpoint written before the field existed
     assert tracker.last_node.tolist() == [-1, -1]
+    tracker.decisions.fill_(3)
+    tracker.load_state_dict({k: v for k, v in state.items() if k != "decisions"})
+    assert tracker.decisions.tolist() == [0, 0]  # ... or before the decision count
     with pytest.raises(KeyError, match="OptionTracker state has no 'steps'"):
         tracker.load_state_dict({k: v for k, v in state.items() if k != "steps"})

@@ -35,6 +35,10 @@ explore_repeat: 1            # L_DQN's random actions repeat n ~ zeta(2) <= this
 action_repeat: 1             # L_DQN's compass move repeats up to this many steps, stopping when the
                              # PC-GWR node changes (frame-skip, Mnih et al. 2015; not in the paper;
                              # 1: a decision every step; see docs/navigation.md, "Session 5")
+discount_unit: step          # with action_repeat > 1: gamma per env step (step) or per L_DQN
+                             # decision (decision: a repeated move's rewards summed, as in
+                             # Mnih et al. 2015's frame-skip; M in gamma^M counts decisions;
+                             # not in the paper; docs/navigation.md, "Session 8")
 encoding: cache              # cache: real encoder precomputed on a pose grid; live: render+encode
 cache_spacing: 0.25          # pose-grid step (x 8 compass headings); step size is 0.2
 # H_DQN: 30 place cells -> one Q-value per subgoal (14 PC-GWR nodes); trained on options (Eq. 6)

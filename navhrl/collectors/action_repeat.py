@@ -7,7 +7,9 @@ ends (subgoal reached, collision, target) or when the option or the episode ends
 is one L_DQN transition ``(s, a, R, s')`` over the ``n`` steps it took:
 ``R = sum_{k<n} gamma^k r_k`` and the bootstrap is discounted by ``gamma^n``
 (``steps_to_next_obs = n``, the key TorchRL's TD(0) estimator reads; :mod:`navhrl.losses.ddqn`).
-``repeat = 1`` is one decision per step, the paper's loop.
+With ``per_decision`` (``agent.discount_unit=decision``) the discount counts decisions instead, as
+Mnih et al.'s frame-skip does: ``R = sum_{k<n} r_k`` and the bootstrap is discounted by ``gamma``
+(``steps_to_next_obs = 1``). ``repeat = 1`` is one decision per step, the paper's loop.
 
 Not in the paper (its step is 0.2 units in a 60 x 40 arena, so reaching a neighbouring node takes
 30-60 decisions); the low-level lab (``scripts/diag_low_level.py --repeat 4``) shows why it helps
@@ -40,7 +42,8 @@ class ActionRepeat(TensorFields):
 
     Per robot: ``active``, the ``action`` being repeated, the decision's state ``start_cells``
     and ``start_node``, its subgoal (``-1`` for the flat agent), the discounted return ``ret``
-    and the number of steps ``steps`` taken so far.
+    and the number of steps ``steps`` taken so far. ``per_decision``: one ``gamma`` per decision
+    (the steps' rewards summed), else ``gamma`` per step.
     """
 
     _FIELDS = ("active", "action", "start_cells", "start_node", "subgoal", "ret", "steps")
@@ -53,10 +56,12 @@ class ActionRepeat(TensorFields):
         gamma: float,
         n_nodes: int | None = None,
         device: torch.device | str = "cpu",
+        per_decision: bool = False,
     ) -> None:
         if int(repeat) < 1:
             raise ValueError(f"action_repeat must be >= 1, got {repeat}")
         self.repeat, self.gamma, self.n_nodes = int(repeat), float(gamma), n_nodes
+        self.per_decision = bool(per_decision)
         dev = torch.device(device)
         self.active = torch.zeros(batch, dtype=torch.bool, device=dev)
         self.action = torch.zeros(batch, dtype=torch.long, device=dev)
@@ -88,8 +93,12 @@ class ActionRepeat(TensorFields):
         return self.action.clone()
 
     def record(self, reward: torch.Tensor) -> None:
-        """One step of every robot's decision: ``R += gamma^n r``, ``n += 1``."""
-        self.ret += reward * self.gamma ** self.steps.to(self.ret.dtype)
+        """One step of every robot's decision: ``R += gamma^n r`` (``R += r`` per decision),
+        ``n += 1``."""
+        if self.per_decision:
+            self.ret += reward
+        else:
+            self.ret += reward * self.gamma ** self.steps.to(self.ret.dtype)
         self.steps += 1
 
     def ending(self, next_node: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
@@ -105,8 +114,8 @@ class ActionRepeat(TensorFields):
         done: torch.Tensor,
     ) -> TensorDict:
         """End the decisions where ``mask``; return their L_DQN transitions ``[n]``
-        (``place_cells``, ``subgoal`` one-hot for HRL, ``action``, ``steps_to_next_obs``;
-        ``next``: ``place_cells``, ``reward``, ``terminated``, ``done``)."""
+        (``place_cells``, ``subgoal`` one-hot for HRL, ``action``, ``steps_to_next_obs``: ``n``, or
+        ``1`` per decision; ``next``: ``place_cells``, ``reward``, ``terminated``, ``done``)."""
         idx = mask.nonzero()[:, 0]
         n = len(idx)
         now = {"place_cells": self.start_cells[idx].clone()}
@@ -121,7 +130,11 @@ class ActionRepeat(TensorFields):
         out = TensorDict(
             **now,
             action=self.action[idx].clone(),
-            steps_to_next_obs=self.steps[idx, None].clone(),
+            steps_to_next_obs=(
+                torch.ones_like(self.steps[idx, None])
+                if self.per_decision
+                else self.steps[idx, None].clone()
+            ),
             next=TensorDict(**nxt, batch_size=[n]),
             batch_size=[n],
         )

@@ -184,6 +184,10 @@ class NavigationTrainer:
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
             (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
+        discount_unit: with ``action_repeat > 1``, ``"step"`` (default) discounts by ``gamma``
+            per env step; ``"decision"`` by ``gamma`` per L_DQN decision (a repeated move's
+            rewards are summed, as in Mnih et al. 2015's frame-skip), and ``M`` in ``gamma^M``
+            counts decisions. Not in the paper (which has no action repeat).
     """
 
     def __init__(
@@ -207,6 +211,7 @@ class NavigationTrainer:
         no_return: bool = False,
         target_entry: bool = False,
         no_hub_subgoals: bool = False,
+        discount_unit: str = "step",
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -264,16 +269,10 @@ class NavigationTrainer:
         self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
-        self.tracker = OptionTracker(cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp)
-        self.explore_repeat = int(explore_repeat)
-        self.action_repeat = int(action_repeat)
-        if self.action_repeat < 1:
-            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
-        if self.action_repeat > 1 and (self.explore_repeat > 1 or self.hindsight > 1):
-            raise ValueError(
-                "action_repeat > 1 works with explore_repeat = 1 and hindsight 0 or 1, got "
-                f"explore_repeat={self.explore_repeat}, hindsight={self.hindsight}"
-            )
+        self._set_repeats(int(explore_repeat), int(action_repeat), discount_unit)
+        self.tracker = OptionTracker(
+            cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp, self.per_decision
+        )
         self.repeat = self._action_repeat(cfg.envs)
         self.ez = (
             ExtendedEpsilonGreedy(cfg.envs, self.n_actions, self.explore_repeat, device=self.device)
@@ -311,14 +310,29 @@ class NavigationTrainer:
                 "valid": torch.zeros(b, k, dtype=torch.bool, device=self.device),
             }
 
+    def _set_repeats(self, explore_repeat: int, action_repeat: int, discount_unit: str) -> None:
+        """Check and keep the exploration repeat, the action repeat and the discount unit."""
+        if action_repeat < 1:
+            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+        if action_repeat > 1 and (explore_repeat > 1 or self.hindsight > 1):
+            raise ValueError(
+                "action_repeat > 1 works with explore_repeat = 1 and hindsight 0 or 1, got "
+                f"explore_repeat={explore_repeat}, hindsight={self.hindsight}"
+            )
+        if discount_unit not in ("step", "decision"):
+            raise ValueError(f"discount_unit must be 'step' or 'decision', got {discount_unit!r}")
+        self.explore_repeat, self.action_repeat = explore_repeat, action_repeat
+        self.per_decision = discount_unit == "decision" and action_repeat > 1
+
     # ------------------------------------------------------------------ one step, train or eval
     def _action_repeat(self, batch: int) -> ActionRepeat | None:
         if self.action_repeat == 1:
             return None
         nodes = self.n_nodes if self.hierarchical else None
         return ActionRepeat(
-            batch, self.n_cells, self.action_repeat, self.cfg.gamma, nodes, self.device
-        )
+            batch, self.n_cells, self.action_repeat, self.cfg.gamma, nodes, self.device,
+            self.per_decision,
+        )  # fmt: skip
 
     @property
     def phase(self) -> int:
@@ -490,6 +504,9 @@ class NavigationTrainer:
                     terminated, done = high_terminated, high_done
                     info["terminated"], info["done"] = terminated, done
             info["failed"] = failed
+            if repeat is not None:  # before the option ends: M may count the decisions
+                self._end_decisions(repeat, info)
+                tracker.decided(info["decision_end"])
             high = tracker.end(info["option_end"], next_cells, high_terminated, high_done)
             tracker.moved(node, next_node)
             if self.mask_current_node:
@@ -499,7 +516,7 @@ class NavigationTrainer:
                 high["next", "action_mask"] = self._subgoal_mask(next_node[ended], last)
             tracker.restart(info["done"])  # after the masks: a truncated episode bootstraps
             info["high"] = high
-        if repeat is not None:
+        elif repeat is not None:
             self._end_decisions(repeat, info)
         return info, next_obs
 
@@ -516,6 +533,7 @@ class NavigationTrainer:
         ending = repeat.ending(info["next_node"], done)
         info["decision_end"] = ending
         info["decision_node"] = repeat.start_node[ending].clone()
+        info["decision_steps"] = repeat.steps[ending].clone()
         info["decisions"] = repeat.end(ending, info["next_cells"], terminated, done)
 
     @staticmethod
@@ -678,8 +696,9 @@ class NavigationTrainer:
         out = dec[entered].clone()
         n = out.shape[0]
         g = F.one_hot(goal[entered], self.n_nodes).float()
-        steps = out["steps_to_next_obs"].reshape(n)
-        reward = hindsight_reward(steps, self.cfg.gamma, self.rewards.step, self.rewards.subgoal)
+        steps = info["decision_steps"][entered]
+        gamma = 1.0 if self.per_decision else self.cfg.gamma  # within the decision
+        reward = hindsight_reward(steps, gamma, self.rewards.step, self.rewards.subgoal)
         out["subgoal"] = g
         out["next", "subgoal"] = g
         out["next", "reward"] = reward.reshape(n, 1)
@@ -777,7 +796,9 @@ class NavigationTrainer:
         env, n = self.eval_env, self.cfg.eval_episodes
         env.set_seed(self.cfg.seed + 10_000)
         obs = env.reset()
-        tracker = OptionTracker(n, self.n_cells, self.cfg.gamma, self.device, self.smdp)
+        tracker = OptionTracker(
+            n, self.n_cells, self.cfg.gamma, self.device, self.smdp, self.per_decision
+        )
         repeat = self._action_repeat(n)
         active = torch.ones(n, dtype=torch.bool, device=self.device)
         ret = torch.zeros(n, device=self.device)

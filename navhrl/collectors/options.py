@@ -22,7 +22,10 @@ Eq. 6 is printed (``smdp=False``, ``steps_to_next_obs = 1``). With ``gamma^M`` t
 after ~400 steps is worth ``2 * 0.99^400 = 0.04`` at the start, less than the -0.05 node-change
 penalties on the way; "never leave the current node" is then optimal unless H_DQN cannot pick
 the current node (``NavigationTrainer(mask_current_node=True)``, the default). The option length
-``M`` is stored as ``option_steps`` either way. ``s_0`` is copied when the option starts and
+``M`` is stored as ``option_steps`` either way. With the low level's action repeat and
+``per_decision`` (``agent.discount_unit=decision``), ``k`` and ``M`` count L_DQN's decisions (one
+repeated compass move each) instead of env steps: the option's discount is ``gamma`` per
+low-level transition, as the low level's own. ``s_0`` is copied when the option starts and
 never overwritten by later states.
 """
 
@@ -69,7 +72,8 @@ class OptionTracker(TensorFields):
     """The in-flight option of each of ``batch`` robots.
 
     Per robot: ``active``, the start state ``start_cells`` (s_0) and ``start_node``, the subgoal
-    ``subgoal`` (g), the discounted extrinsic return ``ret`` (R) and the length ``steps`` (M);
+    ``subgoal`` (g), the discounted extrinsic return ``ret`` (R), the length ``steps`` in env
+    steps and ``decisions``, the low level's decisions that ended (:meth:`decided`);
     and ``last_node``, the node the robot was in before it entered its current one (``-1`` at
     the start of an episode; :meth:`moved`).
     """
@@ -81,9 +85,12 @@ class OptionTracker(TensorFields):
         gamma: float,
         device: torch.device | str = "cpu",
         smdp: bool = True,
+        per_decision: bool = False,
     ):
         self.gamma = float(gamma)
         self.smdp = bool(smdp)
+        #: M counts L_DQN's decisions (repeated moves, ``agent.discount_unit=decision``), not steps
+        self.per_decision = bool(per_decision)
         dev = torch.device(device)
         self.active = torch.zeros(batch, dtype=torch.bool, device=dev)
         self.start_cells = torch.zeros(batch, n_cells, device=dev)
@@ -91,6 +98,7 @@ class OptionTracker(TensorFields):
         self.subgoal = torch.zeros(batch, dtype=torch.long, device=dev)
         self.ret = torch.zeros(batch, device=dev)
         self.steps = torch.zeros(batch, dtype=torch.long, device=dev)
+        self.decisions = torch.zeros(batch, dtype=torch.long, device=dev)
         self.last_node = torch.full((batch,), -1, dtype=torch.long, device=dev)
 
     def moved(self, node: torch.Tensor, next_node: torch.Tensor) -> None:
@@ -114,14 +122,22 @@ class OptionTracker(TensorFields):
         self.subgoal[mask] = subgoal[mask]
         self.ret[mask] = 0.0
         self.steps[mask] = 0
+        self.decisions[mask] = 0
         self.active |= mask
 
     def record(self, extrinsic: torch.Tensor) -> None:
-        """One low-level step of every active option: ``R += gamma^M * r^e``, ``M += 1``."""
+        """One env step of every active option: ``R += gamma^k * r^e``, ``k`` the steps so far
+        (the decisions that ended so far with ``per_decision``); ``steps += 1``."""
         if not bool(self.active.all()):
             raise RuntimeError("every robot must have an option before it steps")
-        self.ret += extrinsic * self.gamma ** self.steps.to(self.ret.dtype)
+        k = self.decisions if self.per_decision else self.steps
+        self.ret += extrinsic * self.gamma ** k.to(self.ret.dtype)
         self.steps += 1
+
+    def decided(self, mask: torch.Tensor) -> None:
+        """The low level's decisions of robots ``mask [B]`` ended this step (after :meth:`record`,
+        before :meth:`end`)."""
+        self.decisions += mask.long()
 
     def end(
         self,
@@ -131,18 +147,20 @@ class OptionTracker(TensorFields):
         done: torch.Tensor,
     ) -> TensorDict:
         """End the options where ``mask``; return their high-level transitions ``[n]``:
-        ``place_cells = s_0``, ``action = g``, ``option_steps = M``, ``steps_to_next_obs``
-        (``1``: the paper's one ``gamma`` per option; ``M`` with ``smdp``) and ``next``:
+        ``place_cells = s_0``, ``action = g``, ``option_steps`` (env steps), ``steps_to_next_obs``
+        (``1``: the paper's one ``gamma`` per option; with ``smdp`` ``M``, the option's env steps
+        or, with ``per_decision``, its decisions) and ``next``:
         ``place_cells = s_M``, ``reward = R``, ``terminated`` / ``done`` of the episode."""
         idx = mask.nonzero()[:, 0]
         n = len(idx)
         ones = torch.ones_like(self.steps[idx, None])
+        m = (self.decisions if self.per_decision else self.steps)[idx, None].clone()
         out = TensorDict(
             place_cells=self.start_cells[idx].clone(),
             pc_node=self.start_node[idx].clone(),
             action=self.subgoal[idx].clone(),
             option_steps=self.steps[idx, None].clone(),
-            steps_to_next_obs=self.steps[idx, None].clone() if self.smdp else ones,
+            steps_to_next_obs=m if self.smdp else ones,
             next=TensorDict(
                 place_cells=next_cells[idx].detach().clone(),
                 reward=self.ret[idx, None].clone(),
@@ -156,8 +174,21 @@ class OptionTracker(TensorFields):
         return out
 
     def _missing(self, key: str) -> None:
-        if key != "last_node":  # checkpoints from before it existed: no last node
+        # checkpoints from before these existed: no last node, no decisions counted
+        if key == "last_node":
+            self.last_node.fill_(-1)
+        elif key == "decisions":
+            self.decisions.fill_(0)
+        else:
             super()._missing(key)
-        self.last_node.fill_(-1)
 
-    _FIELDS = ("active", "start_cells", "start_node", "subgoal", "ret", "steps", "last_node")
+    _FIELDS = (
+        "active",
+        "start_cells",
+        "start_node",
+        "subgoal",
+        "ret",
+        "steps",
+        "decisions",
+        "last_node",
+    )

@@ -46,6 +46,7 @@ NEUTRAL = {
     ("agent", "no_hub_subgoals"): False,
     ("agent", "target_entry"): False,
     ("agent", "action_repeat"): 1,
+    ("agent", "discount_unit"): "step",
 }
 _ABSENT = object()
 

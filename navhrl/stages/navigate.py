@@ -244,6 +244,7 @@ def make_trainer(
         hindsight=agent.hindsight,
         explore_repeat=agent.explore_repeat,
         action_repeat=agent.action_repeat,
+        discount_unit=agent.discount_unit,
         no_return=agent.no_return,
         no_hub_subgoals=agent.no_hub_subgoals,
         target_entry=agent.target_entry,
