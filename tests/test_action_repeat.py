@@ -162,6 +162,20 @@ def test_training_and_greedy_evaluation_run_with_repeats(corridor) -> None:
     assert row["length"] >= 1 and trainer.last_trajectory["pose"]
 
 
+@pytest.mark.parametrize("unit", ["step", "decision"])
+def test_evaluation_discounts_by_the_discount_unit(corridor, unit) -> None:
+    """The flat agent forced east from the fixed start x = 2 (step 0.5, repeat 4, target within
+    2 of x = 8): decisions of 1 step (into node 1 at 2.5), 4 steps (to 4.5), 1 step (into node 2
+    at 5.0) and 2 steps (at the target, x = 6): 8 steps, 4 decisions, +2 on the last."""
+    trainer = _trainer(corridor, repeat=4, kind="ddqn", discount_unit=unit)
+    trainer.low.act = lambda td, explore: torch.zeros(td.shape, dtype=torch.long)  # east
+    trainer.evaluate()
+    ep = trainer.last_episodes
+    assert bool(ep["success"][0]) and int(ep["length"][0]) == 8 and int(ep["decisions"][0]) == 4
+    k = 3 if unit == "decision" else 7
+    assert math.isclose(float(ep["discounted_env_return"][0]), 2 * GAMMA**k, rel_tol=1e-6)
+
+
 @pytest.mark.parametrize(
     ("kw", "message"),
     [

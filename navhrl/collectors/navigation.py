@@ -805,8 +805,10 @@ class NavigationTrainer:
         length = torch.zeros(n, dtype=torch.long, device=self.device)
         success = torch.zeros(n, dtype=torch.bool, device=self.device)
         starts = obs["pose"].clone()
-        # discounted sums per episode (gamma^t, t = env steps = length so far): the env's reward
-        # (+2 / -1) and the PC-GWR node changes, whatever the agent's own reward makes of them
+        # discounted sums per episode (gamma^t, t = env steps = length so far, or the decisions
+        # so far with per_decision): the env's reward (+2 / -1) and the PC-GWR node changes,
+        # whatever the agent's own reward makes of them
+        decisions = torch.zeros(n, dtype=torch.long, device=self.device)
         env_value = torch.zeros(n, device=self.device)
         change_value = torch.zeros(n, device=self.device)
         traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
@@ -821,10 +823,12 @@ class NavigationTrainer:
                 traj["node"].append(int(info["next_node"][0]))
                 traj["subgoal"].append(int(info["goal"][0]) if self.hierarchical else -1)
             ret += torch.where(active, info["r_e"], torch.zeros_like(ret))
-            discount = torch.where(active, self.cfg.gamma ** length.float(), 0.0)
+            k = decisions if self.per_decision else length
+            discount = torch.where(active, self.cfg.gamma ** k.float(), 0.0)
             env_value += discount * info["env_reward"]
             change_value += discount * (info["next_node"] != info["node"]).float()
             length += active.long()
+            decisions += (active & info["decision_end"]) if repeat is not None else active
             success |= active & info["at_target"]
             active &= ~info["done"]
         self.last_trajectory = traj
@@ -832,6 +836,7 @@ class NavigationTrainer:
             "start": starts,
             "success": success,
             "length": length,
+            "decisions": decisions,
             "discounted_env_return": env_value,
             "discounted_node_changes": change_value,
         }
