@@ -171,6 +171,7 @@ class AgentConfig:
     explore_repeat: int = 1
     action_repeat: int = 1
     discount_unit: str = "step"
+    option_unit: str = "step"
     target_subgoal: bool = True
     neighbour_subgoals: bool = False
     no_return: bool = False

@@ -25,9 +25,11 @@ def corridor():
     return world, coordinate_cache(world, 0.5, bands=4)
 
 
-def _trainer(corridor, repeat: int, kind: str = "hrl", **kw) -> NavigationTrainer:
+def _trainer(
+    corridor, repeat: int, kind: str = "hrl", agent: dict | None = None, **kw
+) -> NavigationTrainer:
     world, cache = corridor
-    cfg = small_agent(kind, envs=1, eval_episodes=1)
+    cfg = small_agent(kind, envs=1, eval_episodes=1, **(agent or {}))
     assert cfg.gamma == GAMMA
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
     return NavigationTrainer(
@@ -139,6 +141,20 @@ def test_discount_per_decision_sums_the_steps_and_counts_decisions_in_m(corridor
     assert math.isclose(float(high["next", "reward"][0, 0]), -0.05 * GAMMA**3, rel_tol=1e-6)
 
 
+@pytest.mark.parametrize(("unit", "timeout_step"), [("step", 3), ("decision", 6)])
+def test_option_limit_counts_steps_or_decisions(corridor, unit, timeout_step) -> None:
+    """An option limit of 3, repeat 2, the robot going east, west, east in node 0 (x 1.0-2.0,
+    never reaching the far subgoal 3): it times out after 3 env steps, or after 3 decisions of
+    2 steps each (6 env steps)."""
+    limits = {"option_steps": 3, "phase1_option_steps": 3}
+    trainer = _trainer(corridor, repeat=2, agent=limits, option_unit=unit)
+    infos = _walk(trainer, (1.0, 2.0), [0, 0, 4, 4, 0, 0], subgoal=3, steps=timeout_step)
+    failed = [bool(i["failed"][0]) for i in infos]
+    assert failed == [False] * (timeout_step - 1) + [True]
+    assert {int(i["next_node"][0]) for i in infos} == {0}
+    assert int(infos[-1]["high"]["option_steps"][0, 0]) == timeout_step
+
+
 def test_flat_agent_decisions_carry_extrinsic_rewards(corridor) -> None:
     trainer = _trainer(corridor, repeat=8, kind="ddqn")
     infos = _walk(trainer, (5.0, 2.0), [0] * 8, subgoal=0, steps=2)  # target within 2 at x = 6
@@ -183,6 +199,7 @@ def test_evaluation_discounts_by_the_discount_unit(corridor, unit) -> None:
         ({"action_repeat": 4, "hindsight": 3}, "hindsight 0 or 1, got explore_repeat=1, hind"),
         ({"action_repeat": 4, "explore_repeat": 5}, "explore_repeat=5"),
         ({"discount_unit": "episode"}, "discount_unit must be 'step' or 'decision', got 'episode'"),
+        ({"option_unit": "option"}, "option_unit must be 'step' or 'decision', got 'option'"),
     ],
 )
 def test_bad_repeat_settings_are_rejected(corridor, kw, message) -> None:

@@ -39,6 +39,8 @@ discount_unit: step          # with action_repeat > 1: gamma per env step (step)
                              # decision (decision: a repeated move's rewards summed, as in
                              # Mnih et al. 2015's frame-skip; M in gamma^M counts decisions;
                              # not in the paper; docs/navigation.md, "Session 8")
+option_unit: step            # with action_repeat > 1: option_steps (and phase1_option_steps) count
+                             # env steps (step) or L_DQN decisions (decision; not in the paper)
 encoding: cache              # cache: real encoder precomputed on a pose grid; live: render+encode
 cache_spacing: 0.25          # pose-grid step (x 8 compass headings); step size is 0.2
 # H_DQN: 30 place cells -> one Q-value per subgoal (14 PC-GWR nodes); trained on options (Eq. 6)

@@ -101,6 +101,12 @@ class ActionRepeat(TensorFields):
             self.ret += reward * self.gamma ** self.steps.to(self.ret.dtype)
         self.steps += 1
 
+    def would_end(self, next_node: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
+        """``[B]`` long: 1 where this step (not yet recorded) ends the decision by itself: its
+        ``repeat`` steps used up, the node changed, or ``stop``."""
+        used_up = self.steps + 1 >= self.repeat
+        return (self.active & (used_up | (next_node != self.start_node) | stop)).long()
+
     def ending(self, next_node: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
         """Decisions that end after this step: ``repeat`` steps taken, the node changed, or
         ``stop`` (L_DQN's episode, the option or the episode ended)."""

@@ -188,6 +188,8 @@ class NavigationTrainer:
             per env step; ``"decision"`` by ``gamma`` per L_DQN decision (a repeated move's
             rewards are summed, as in Mnih et al. 2015's frame-skip), and ``M`` in ``gamma^M``
             counts decisions. Not in the paper (which has no action repeat).
+        option_unit: with ``action_repeat > 1``, an option times out after ``option_steps`` env
+            steps (``"step"``, default) or L_DQN decisions (``"decision"``).
     """
 
     def __init__(
@@ -212,6 +214,7 @@ class NavigationTrainer:
         target_entry: bool = False,
         no_hub_subgoals: bool = False,
         discount_unit: str = "step",
+        option_unit: str = "step",
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -269,7 +272,7 @@ class NavigationTrainer:
         self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
-        self._set_repeats(int(explore_repeat), int(action_repeat), discount_unit)
+        self._set_repeats(int(explore_repeat), int(action_repeat), discount_unit, option_unit)
         self.tracker = OptionTracker(
             cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp, self.per_decision
         )
@@ -310,8 +313,11 @@ class NavigationTrainer:
                 "valid": torch.zeros(b, k, dtype=torch.bool, device=self.device),
             }
 
-    def _set_repeats(self, explore_repeat: int, action_repeat: int, discount_unit: str) -> None:
-        """Check and keep the exploration repeat, the action repeat and the discount unit."""
+    def _set_repeats(
+        self, explore_repeat: int, action_repeat: int, discount_unit: str, option_unit: str
+    ) -> None:
+        """Check and keep the exploration repeat, the action repeat, the discount unit and the
+        unit of the option's step limit."""
         if action_repeat < 1:
             raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
         if action_repeat > 1 and (explore_repeat > 1 or self.hindsight > 1):
@@ -319,10 +325,12 @@ class NavigationTrainer:
                 "action_repeat > 1 works with explore_repeat = 1 and hindsight 0 or 1, got "
                 f"explore_repeat={explore_repeat}, hindsight={self.hindsight}"
             )
-        if discount_unit not in ("step", "decision"):
-            raise ValueError(f"discount_unit must be 'step' or 'decision', got {discount_unit!r}")
+        for name, unit in (("discount_unit", discount_unit), ("option_unit", option_unit)):
+            if unit not in ("step", "decision"):
+                raise ValueError(f"{name} must be 'step' or 'decision', got {unit!r}")
         self.explore_repeat, self.action_repeat = explore_repeat, action_repeat
         self.per_decision = discount_unit == "decision" and action_repeat > 1
+        self.options_in_decisions = option_unit == "decision" and action_repeat > 1
 
     # ------------------------------------------------------------------ one step, train or eval
     def _action_repeat(self, batch: int) -> ActionRepeat | None:
@@ -430,6 +438,16 @@ class NavigationTrainer:
             return self.cfg.phase1_option_steps
         return self.cfg.option_steps
 
+    def _option_used(
+        self, tracker: OptionTracker, repeat: ActionRepeat | None, info: dict[str, torch.Tensor]
+    ) -> torch.Tensor:
+        """What each option has used of its limit after this step: env steps, or with
+        ``option_unit="decision"`` its decisions, this one included if it ends by itself
+        (its repeat is used up, the node changed, or L_DQN's episode ended)."""
+        if not self.options_in_decisions or repeat is None:
+            return tracker.steps
+        return tracker.decisions + repeat.would_end(info["next_node"], info["low_terminated"])
+
     def _step(
         self,
         env: EnvBase,
@@ -484,12 +502,12 @@ class NavigationTrainer:
             at_target = nxt["at_target"].reshape(-1)
             reached = self._reached(next_node, tracker.subgoal, at_target, tracker.start_node)
             tracker.record(r_e)
-            timeout = tracker.steps >= self._option_limit(explore)
             info["goal"] = tracker.subgoal.clone()
             info["start"] = tracker.start_node.clone()
             info["reached"] = reached
             info["r_i"] = intrinsic_reward(reached, collided, self.rewards)
             info["low_terminated"] = terminated | reached | collided
+            timeout = self._option_used(tracker, repeat, info) >= self._option_limit(explore)
             info["option_end"] = reached | done | timeout
             # an option that runs out of steps is a failure: "the episode terminates without a
             # positive reward. This encourages the high-level policy to always select the nearby

@@ -47,6 +47,7 @@ NEUTRAL = {
     ("agent", "target_entry"): False,
     ("agent", "action_repeat"): 1,
     ("agent", "discount_unit"): "step",
+    ("agent", "option_unit"): "step",
 }
 _ABSENT = object()
 

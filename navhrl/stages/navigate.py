@@ -245,6 +245,7 @@ def make_trainer(
         explore_repeat=agent.explore_repeat,
         action_repeat=agent.action_repeat,
         discount_unit=agent.discount_unit,
+        option_unit=agent.option_unit,
         no_return=agent.no_return,
         no_hub_subgoals=agent.no_hub_subgoals,
         target_entry=agent.target_entry,
