@@ -16,16 +16,14 @@ start's distance to the target, what a successful route is worth to H_DQN under 
 """
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
 
-from navhrl.collectors.navigation import latest_checkpoint
 from navhrl.config import register_configs
-from navhrl.stages.navigate import agent_config, agent_folder, make_trainer, navigation_setup
+from navhrl.stages.navigate import load_trained
 
 p = argparse.ArgumentParser()
 p.add_argument("--agent-dir", type=Path, default=None)  # a run's agent folder
@@ -40,14 +38,7 @@ with initialize_config_dir(
 ):
     cfg = compose("config", overrides=["experiment=paper", "progress=false", *overrides])
 torch.set_num_threads(1)
-folder = args.agent_dir or agent_folder(cfg)  # before eval_episodes changes: it is in the key
-agent = dataclasses.replace(agent_config(cfg), eval_episodes=args.episodes)
-setup = navigation_setup(cfg)
-trainer = make_trainer(cfg, agent, setup, False)
-ckpt = latest_checkpoint(folder / "checkpoints")
-if ckpt is None:
-    raise SystemExit(f"no checkpoint under {folder}")
-trainer.load(ckpt)
+trainer, setup, ckpt = load_trained(cfg, args.agent_dir, args.episodes)
 gen = torch.Generator().manual_seed(args.seed)
 greedy = {"low": trainer.low.act, "high": trainer.high.act if trainer.hierarchical else None}
 

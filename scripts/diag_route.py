@@ -22,11 +22,10 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from navhrl.collectors.navigation import latest_checkpoint
 from navhrl.collectors.options import OptionTracker
 from navhrl.config import register_configs
 from navhrl.map_analysis import _blocked
-from navhrl.stages.navigate import agent_config, agent_folder, make_trainer, navigation_setup
+from navhrl.stages.navigate import load_trained
 
 
 def next_hops(centroid: torch.Tensor, edges: torch.Tensor, target: int) -> torch.Tensor:
@@ -66,14 +65,7 @@ with initialize_config_dir(
 ):
     cfg = compose("config", overrides=["experiment=paper", "progress=false", *overrides])
 torch.set_num_threads(1)
-agent = agent_config(cfg)
-setup = navigation_setup(cfg)
-trainer = make_trainer(cfg, agent, setup, False)
-folder = folder or agent_folder(cfg)
-ckpt = latest_checkpoint(folder / "checkpoints")
-if ckpt is None:
-    raise SystemExit(f"no checkpoint under {folder}")
-trainer.load(ckpt)
+trainer, setup, ckpt = load_trained(cfg, folder)
 if eps > 0:
     greedy_low = trainer.low.act
     gen = torch.Generator().manual_seed(0)
@@ -126,7 +118,10 @@ def homing(batches: int = 8, radius: float = 12.0) -> dict:
         obs = env.observe()
         active = obs["pc_node"].reshape(-1) == target
         tried += int(active.sum())
-        tracker = OptionTracker(n, trainer.n_cells, trainer.cfg.gamma, trainer.device, trainer.smdp)
+        tracker = OptionTracker(
+            n, trainer.n_cells, trainer.cfg.gamma, trainer.device, trainer.smdp,
+            trainer.per_decision,
+        )  # fmt: skip
         repeat = trainer._action_repeat(n)
         while bool(active.any()):
             info, obs = trainer._step(env, obs, tracker, False, repeat)

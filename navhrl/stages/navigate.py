@@ -17,6 +17,7 @@ the fixed start, and writes to the run folder:
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import logging
 import math
@@ -252,6 +253,25 @@ def make_trainer(
         target_node=setup["target_node"] if agent.target_subgoal else None,
         subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
     )
+
+
+def load_trained(
+    cfg: DictConfig, folder: Path | None = None, eval_episodes: int | None = None
+) -> tuple[NavigationTrainer, dict[str, Any], Path]:
+    """The trainer of ``cfg``'s agent loaded from its latest checkpoint (under ``folder``, default
+    :func:`agent_folder`), with ``eval_episodes`` evaluation robots if given; also the
+    :func:`navigation_setup` and the checkpoint's path. For diagnostics of a trained agent."""
+    folder = folder or agent_folder(cfg)  # before eval_episodes changes: it is in the key
+    agent = agent_config(cfg)
+    if eval_episodes is not None:
+        agent = dataclasses.replace(agent, eval_episodes=int(eval_episodes))
+    ckpt = latest_checkpoint(folder / "checkpoints")
+    if ckpt is None:
+        raise FileNotFoundError(f"no checkpoint under {folder}: train the agent first")
+    setup = navigation_setup(cfg)
+    trainer = make_trainer(cfg, agent, setup, False)
+    trainer.load(ckpt)
+    return trainer, setup, ckpt
 
 
 def _navigate(
