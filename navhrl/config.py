@@ -172,6 +172,7 @@ class AgentConfig:
     action_repeat: int = 1
     discount_unit: str = "step"
     option_unit: str = "step"
+    node_change_per: str = "step"
     target_subgoal: bool = True
     neighbour_subgoals: bool = False
     no_return: bool = False

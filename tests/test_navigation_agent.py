@@ -187,10 +187,11 @@ def corridor():
     return world, cache
 
 
-def _trainer(world, cache, kind="hrl", **env_kw) -> NavigationTrainer:
+def _trainer(world, cache, kind="hrl", trainer_kw: dict | None = None, **env_kw):
     cfg = small_agent(kind, envs=1, eval_episodes=1)
     make_env = env_factory(cache, 4, world, step_size=0.5, **env_kw)
-    return NavigationTrainer(cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0])
+    protos = cache.cells[::6, 4, 0]
+    return NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, **(trainer_kw or {}))
 
 
 def _force(trainer: NavigationTrainer, action: int, subgoal: int) -> None:
@@ -269,6 +270,27 @@ def test_node_change_penalty_subgoal_reward_and_step_cost(corridor) -> None:
     infos = _run(trainer2, (5.0, 2.0), action=4, subgoal=3, steps=1)  # west, away from node 3
     assert math.isclose(float(infos[0]["r_i"][0]), -0.01, abs_tol=1e-6)
     assert not bool(infos[0]["option_end"][0])
+
+
+@pytest.mark.parametrize("per", ["step", "option"])
+def test_node_change_penalty_per_step_or_per_option(corridor, per) -> None:
+    """East from x = 0.5 (node 0) to the subgoal node 2 (x >= 5.0), 0.5 per step: node 1 is
+    entered on step 4, node 2 on step 9. Per step both changes cost -0.05; per option only
+    the option's end in another node than its start (step 9)."""
+    world, cache = corridor
+    trainer = _trainer(world, cache, trainer_kw={"node_change_per": per})
+    infos = _run(trainer, (0.5, 2.0), action=0, subgoal=2, steps=9)
+    r_e = [round(float(i["r_e"][0]), 6) for i in infos]
+    first = -0.05 if per == "step" else 0.0
+    assert r_e == [0.0] * 3 + [first] + [0.0] * 4 + [-0.05]
+    high = infos[-1]["high"]
+    assert bool(infos[-1]["reached"][0]) and high.shape == (1,)
+    gamma = trainer.cfg.gamma
+    assert gamma == 0.99  # small_agent's (the paper's), not this file's GAMMA
+    expect = -0.05 * gamma**8 + (-0.05 * gamma**3 if per == "step" else 0.0)
+    assert math.isclose(float(high["next", "reward"][0, 0]), expect, rel_tol=1e-6)
+    with pytest.raises(ValueError, match="node_change_per must be 'step' or 'option', got 'x'"):
+        _trainer(world, cache, trainer_kw={"node_change_per": "x"})
 
 
 @pytest.mark.parametrize("ends_episode", [True, False])

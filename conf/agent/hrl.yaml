@@ -41,6 +41,9 @@ discount_unit: step          # with action_repeat > 1: gamma per env step (step)
                              # not in the paper; docs/navigation.md, "Session 8")
 option_unit: step            # with action_repeat > 1: option_steps (and phase1_option_steps) count
                              # env steps (step) or L_DQN decisions (decision; not in the paper)
+node_change_per: step        # the extrinsic -0.05 per high-level state change: on every step whose
+                             # PC-GWR node changes (step), or once per option whose end node differs
+                             # from its start node (option: the state the high level sees)
 encoding: cache              # cache: real encoder precomputed on a pose grid; live: render+encode
 cache_spacing: 0.25          # pose-grid step (x 8 compass headings); step size is 0.2
 # H_DQN: 30 place cells -> one Q-value per subgoal (14 PC-GWR nodes); trained on options (Eq. 6)

@@ -190,6 +190,11 @@ class NavigationTrainer:
             counts decisions. Not in the paper (which has no action repeat).
         option_unit: with ``action_repeat > 1``, an option times out after ``option_steps`` env
             steps (``"step"``, default) or L_DQN decisions (``"decision"``).
+        node_change_per: the extrinsic ``-0.05`` of a "high-level state change" (Sec. 5.4.1) on
+            every step whose PC-GWR node differs from the previous step's (``"step"``, default),
+            or once per option, on its last step, when its end node differs from its start node
+            (``"option"``: the high level's state as the high level sees it, at its decisions;
+            not the jitter of the best-matching node at region borders). HRL only.
     """
 
     def __init__(
@@ -215,6 +220,7 @@ class NavigationTrainer:
         no_hub_subgoals: bool = False,
         discount_unit: str = "step",
         option_unit: str = "step",
+        node_change_per: str = "step",
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -240,6 +246,9 @@ class NavigationTrainer:
             )
         drop_hubs = no_hub_subgoals and self.hierarchical
         self.hubs, self.neighbours = self._without_hubs() if drop_hubs else (None, self.neighbours)
+        if node_change_per not in ("step", "option"):
+            raise ValueError(f"node_change_per must be 'step' or 'option', got {node_change_per!r}")
+        self.change_per_option = node_change_per == "option" and self.hierarchical
         self.rewards = Rewards(
             **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
         )
@@ -445,7 +454,7 @@ class NavigationTrainer:
         ``option_unit="decision"`` its decisions, this one included if it ends by itself
         (its repeat is used up, the node changed, or L_DQN's episode ended)."""
         if not self.options_in_decisions or repeat is None:
-            return tracker.steps
+            return tracker.steps + 1  # before this step is recorded
         return tracker.decisions + repeat.would_end(info["next_node"], info["low_terminated"])
 
     def _step(
@@ -501,7 +510,6 @@ class NavigationTrainer:
         if self.hierarchical:
             at_target = nxt["at_target"].reshape(-1)
             reached = self._reached(next_node, tracker.subgoal, at_target, tracker.start_node)
-            tracker.record(r_e)
             info["goal"] = tracker.subgoal.clone()
             info["start"] = tracker.start_node.clone()
             info["reached"] = reached
@@ -509,6 +517,11 @@ class NavigationTrainer:
             info["low_terminated"] = terminated | reached | collided
             timeout = self._option_used(tracker, repeat, info) >= self._option_limit(explore)
             info["option_end"] = reached | done | timeout
+            if self.change_per_option:  # r^e: the penalty once, where the option's node changed
+                changed = info["option_end"] & (next_node != tracker.start_node)
+                r_e = env_reward + self.rewards.node_change * changed.to(env_reward.dtype)
+                info["r_e"] = r_e
+            tracker.record(r_e)
             # an option that runs out of steps is a failure: "the episode terminates without a
             # positive reward. This encourages the high-level policy to always select the nearby
             # subgoals" (Section 5.4.1): terminal for H_DQN's transition and, outside phase 1

@@ -48,6 +48,7 @@ NEUTRAL = {
     ("agent", "action_repeat"): 1,
     ("agent", "discount_unit"): "step",
     ("agent", "option_unit"): "step",
+    ("agent", "node_change_per"): "step",
 }
 _ABSENT = object()
 

@@ -247,6 +247,7 @@ def make_trainer(
         action_repeat=agent.action_repeat,
         discount_unit=agent.discount_unit,
         option_unit=agent.option_unit,
+        node_change_per=agent.node_change_per,
         no_return=agent.no_return,
         no_hub_subgoals=agent.no_hub_subgoals,
         target_entry=agent.target_entry,
