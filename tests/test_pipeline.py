@@ -136,7 +136,7 @@ def test_killed_sweep_job_resumes_from_its_checkpoint(pipeline_runs, tmp_path) -
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
-    deadline = time.monotonic() + 300
+    deadline = time.monotonic() + 600  # a loaded 2-core machine needs ~300 s
     latest = None
     while time.monotonic() < deadline and proc.poll() is None:
         new = set((cache / "agents").iterdir()) - before
