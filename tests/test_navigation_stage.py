@@ -15,7 +15,7 @@ from navhrl.cli import CONFIG_DIR
 from navhrl.config import AgentConfig, register_configs
 from navhrl.nav_analysis import convergence_episode, table1_columns, table1_markdown, table2_row
 from navhrl.pipeline import STAGES
-from navhrl.stages.navigate import agent_config
+from navhrl.stages.navigate import agent_config, agent_folder
 
 register_configs()
 
@@ -51,6 +51,20 @@ def test_hrl_her_config_is_hrl_fast_with_the_diagnosis_settings() -> None:
     assert her.low.target_update == 1000 and her.target_subgoal and her.target_entry
     assert her.action_repeat == 8 and fast.action_repeat == 1  # only the recipe repeats moves
     assert (her.envs, her.high, her.episodes) == (fast.envs, fast.high, fast.episodes)
+
+
+def test_hrl_units_preset_is_hrl_her_with_the_session_8_overrides() -> None:
+    """``agent=hrl_units`` is ``agent=hrl_her`` with its five overrides: the same agent config and
+    so the same agent folder (a run started with the overrides resumes under the preset)."""
+    preset = _compose("experiment=paper", "agent=hrl_units")
+    overrides = ["neighbour_subgoals=true", "no_return=true", "discount_unit=decision",
+                 "option_unit=decision", "node_change_per=option"]  # fmt: skip
+    spelled = _compose("experiment=paper", "agent=hrl_her", *[f"agent.{o}" for o in overrides])
+    assert agent_config(preset) == agent_config(spelled)
+    assert agent_folder(preset) == agent_folder(spelled)
+    her = agent_config(_compose("experiment=paper", "agent=hrl_her"))
+    assert (her.discount_unit, her.option_unit, her.node_change_per) == ("step",) * 3
+    assert agent_folder(preset) != agent_folder(_compose("experiment=paper", "agent=hrl_her"))
 
 
 def test_agent_config_typo_is_an_error() -> None:
