@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 
 from navhrl.config import register_configs
 
-__all__ = ["entry", "main", "CONFIG_DIR"]
+__all__ = ["entry", "main", "compose_config", "CONFIG_DIR"]
 
 
 def _config_dir() -> str:
@@ -32,6 +32,15 @@ def _config_dir() -> str:
 
 CONFIG_DIR = _config_dir()
 register_configs()
+
+
+def compose_config(overrides: list[str]) -> DictConfig:
+    """The config ``navhrl <overrides>`` would run (composed without starting the app: for the
+    diagnostic scripts)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")

@@ -20,9 +20,8 @@ import json
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 
-from navhrl.config import register_configs
+from navhrl.cli import compose_config
 from navhrl.stages.navigate import load_trained
 
 p = argparse.ArgumentParser()
@@ -32,11 +31,7 @@ p.add_argument("--eps", type=float, default=0.05)  # epsilon of the noisy settin
 p.add_argument("--seed", type=int, default=0)  # start poses, headings and noise
 p.add_argument("--node-change", type=float, default=-0.05)  # H_DQN's penalty (paper) for values
 args, overrides = p.parse_known_args()
-register_configs()
-with initialize_config_dir(
-    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-):
-    cfg = compose("config", overrides=["experiment=paper", "progress=false", *overrides])
+cfg = compose_config(["experiment=paper", "progress=false", *overrides])
 torch.set_num_threads(1)
 trainer, setup, ckpt = load_trained(cfg, args.agent_dir, args.episodes)
 gen = torch.Generator().manual_seed(args.seed)

@@ -20,10 +20,9 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 
+from navhrl.cli import compose_config
 from navhrl.collectors.options import OptionTracker
-from navhrl.config import register_configs
 from navhrl.stages.navigate import load_trained
 
 OUTCOMES = ("reached", "collision", "timeout", "target", "other")
@@ -36,11 +35,7 @@ p.add_argument("--split-x", type=float, default=20.0)  # west / east of this x
 p.add_argument("--rows", type=int, default=40)  # (start, subgoal) rows printed, most frequent
 p.add_argument("--seed", type=int, default=30_000)  # start poses (offset from cfg.seed)
 args, overrides = p.parse_known_args()
-register_configs()
-with initialize_config_dir(
-    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-):
-    cfg = compose("config", overrides=["experiment=paper", "progress=false", *overrides])
+cfg = compose_config(["experiment=paper", "progress=false", *overrides])
 torch.set_num_threads(1)
 trainer, setup, ckpt = load_trained(cfg, args.agent_dir)
 if not trainer.hierarchical:

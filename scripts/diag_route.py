@@ -19,11 +19,10 @@ import sys
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
+from navhrl.cli import compose_config
 from navhrl.collectors.options import OptionTracker
-from navhrl.config import register_configs
 from navhrl.map_analysis import _blocked
 from navhrl.stages.navigate import load_trained
 
@@ -59,11 +58,7 @@ while overrides and overrides[0] in ("--agent-dir", "--eps"):
     else:
         eps = float(overrides[1])
     overrides = overrides[2:]
-register_configs()
-with initialize_config_dir(
-    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-):
-    cfg = compose("config", overrides=["experiment=paper", "progress=false", *overrides])
+cfg = compose_config(["experiment=paper", "progress=false", *overrides])
 torch.set_num_threads(1)
 trainer, setup, ckpt = load_trained(cfg, folder)
 if eps > 0:
