@@ -2,8 +2,8 @@
 # with the 8-step action repeat a decision lasts 1-8 env steps, and the paper (no repeat) says
 # "step" for the discount, the option's gamma^M and its 100-step limit; the -0.05 "high-level
 # state change" is counted where the high level sees its state, at its decisions. The first
-# agent here to reach the target greedily from the fixed start (25-50% of some evaluations from
-# 12,500 episodes on, one seed); not yet the >= 90% of issue 5.
+# agent here to reach the target greedily from the fixed start (one seed: 76% of the evaluation
+# episodes from 31,000 to 37,000 episodes); not yet the >= 90% of issue 5.
 defaults:
   - hrl_her
   - _self_
