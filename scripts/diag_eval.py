@@ -77,7 +77,8 @@ def route_values(episodes: dict, bins=(0, 15, 30, 45, 75)) -> list[dict]:
     """By the start's straight-line distance to the target: success rate, and for the episodes
     that reached it the median length and the high level's discounted extrinsic return
     ``G = sum_t gamma^t r^e_t`` split into the env's part (``2 gamma^T``) and the node-change
-    penalties (``--node-change`` per change, whatever the agent's own reward was). A greedy
+    penalties (``--node-change`` per change, counted as the agent's ``node_change_per`` counts
+    them: every change of the best-matching node, or every option ending in another node). A greedy
     H_DQN prefers never reaching the target (``G = 0``: no node change, the option times out)
     wherever ``G < 0``."""
     goal = torch.tensor(cfg.world.target, dtype=torch.float32)

@@ -293,6 +293,25 @@ def test_node_change_penalty_per_step_or_per_option(corridor, per) -> None:
         _trainer(world, cache, trainer_kw={"node_change_per": "x"})
 
 
+@pytest.mark.parametrize("per", ["step", "option"])
+def test_evaluation_counts_node_changes_as_the_reward_does(corridor, per) -> None:
+    """Greedy evaluation from the fixed start x = 2 (node 0), forced east (0.5 per step): H_DQN
+    picks node 2 first, then node 3. Node 1 is entered on step 1 (t = 0), node 2 on step 6
+    (t = 5: the option's end), the target (x >= 6) on step 8 within the second option. Per
+    step both entries count; per option only the first option's end in another node."""
+    world, cache = corridor
+    trainer = _trainer(world, cache, trainer_kw={"node_change_per": per})
+    trainer.low.act = lambda td, explore: torch.zeros(td.shape, dtype=torch.long)
+    subgoals = iter([2, 3])
+    trainer.high.act = lambda td, explore: torch.full(td.shape, next(subgoals), dtype=torch.long)
+    trainer.evaluate()
+    ep = trainer.last_episodes
+    assert bool(ep["success"][0]) and int(ep["length"][0]) == 8
+    gamma = trainer.cfg.gamma
+    expect = gamma**5 + (1.0 if per == "step" else 0.0)
+    assert math.isclose(float(ep["discounted_node_changes"][0]), expect, rel_tol=1e-6)
+
+
 @pytest.mark.parametrize("ends_episode", [True, False])
 def test_option_times_out_after_option_steps(corridor, ends_episode) -> None:
     world, cache = corridor

@@ -104,13 +104,15 @@ class ActionRepeat(TensorFields):
     def would_end(self, next_node: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
         """``[B]`` long: 1 where this step (not yet recorded) ends the decision by itself: its
         ``repeat`` steps used up, the node changed, or ``stop``."""
-        used_up = self.steps + 1 >= self.repeat
-        return (self.active & (used_up | (next_node != self.start_node) | stop)).long()
+        return self._ends(self.steps + 1, next_node, stop).long()
 
     def ending(self, next_node: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
         """Decisions that end after this step: ``repeat`` steps taken, the node changed, or
         ``stop`` (L_DQN's episode, the option or the episode ended)."""
-        return self.active & ((self.steps >= self.repeat) | (next_node != self.start_node) | stop)
+        return self._ends(self.steps, next_node, stop)
+
+    def _ends(self, steps: torch.Tensor, next_node: torch.Tensor, stop: torch.Tensor):
+        return self.active & ((steps >= self.repeat) | (next_node != self.start_node) | stop)
 
     def end(
         self,

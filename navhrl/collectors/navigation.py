@@ -499,6 +499,7 @@ class NavigationTrainer:
             "next_cells": next_cells,
             "next_node": next_node,
             "r_e": r_e,
+            "node_changed": next_node != node,  # the high-level state changes r_e pays for
             "env_reward": env_reward,
             "terminated": terminated,
             "done": done,
@@ -520,7 +521,7 @@ class NavigationTrainer:
             if self.change_per_option:  # r^e: the penalty once, where the option's node changed
                 changed = info["option_end"] & (next_node != tracker.start_node)
                 r_e = env_reward + self.rewards.node_change * changed.to(env_reward.dtype)
-                info["r_e"] = r_e
+                info["r_e"], info["node_changed"] = r_e, changed
             tracker.record(r_e)
             # an option that runs out of steps is a failure: "the episode terminates without a
             # positive reward. This encourages the high-level policy to always select the nearby
@@ -837,8 +838,9 @@ class NavigationTrainer:
         success = torch.zeros(n, dtype=torch.bool, device=self.device)
         starts = obs["pose"].clone()
         # discounted sums per episode (gamma^t, t = env steps = length so far, or the decisions
-        # so far with per_decision): the env's reward (+2 / -1) and the PC-GWR node changes,
-        # whatever the agent's own reward makes of them
+        # so far with per_decision): the env's reward (+2 / -1) and the high-level state changes
+        # as r_e counts them (every change of the PC-GWR node, or with node_change_per=option
+        # every option that ends in another node), whatever the agent's reward makes of them
         decisions = torch.zeros(n, dtype=torch.long, device=self.device)
         env_value = torch.zeros(n, device=self.device)
         change_value = torch.zeros(n, device=self.device)
@@ -857,7 +859,7 @@ class NavigationTrainer:
             k = decisions if self.per_decision else length
             discount = torch.where(active, self.cfg.gamma ** k.float(), 0.0)
             env_value += discount * info["env_reward"]
-            change_value += discount * (info["next_node"] != info["node"]).float()
+            change_value += discount * info["node_changed"].float()
             length += active.long()
             decisions += (active & info["decision_end"]) if repeat is not None else active
             success |= active & info["at_target"]
