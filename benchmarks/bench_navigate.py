@@ -22,14 +22,12 @@ import argparse
 import time
 
 import torch
-from hydra import compose, initialize_config_dir
 from torch.nn import functional as F
 from torchrl.envs import Compose, TransformedEnv
 
 from benchmarks.common import median_seconds, report
-from navhrl.cli import CONFIG_DIR
+from navhrl.cli import compose_config
 from navhrl.collectors.navigation import NavigationTrainer
-from navhrl.config import register_configs
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv
 from navhrl.modules.qnets import H_DQN, L_DQN
@@ -112,10 +110,8 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    register_configs()
     overrides = ["stage=navigate", "progress=false", f"agent.cache_spacing={args.cache_spacing}"]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides + (["debug=smoke"] * args.smoke))
+    cfg = compose_config(overrides + ["debug=smoke"] * args.smoke)
     nets, _, _ = trained_encoders(cfg)
     maps, data, folder = trained_maps(cfg)
     net, gwr = nets["place_cells"], maps["pc_gwr"]

@@ -8,11 +8,10 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 from navhrl.checkpoints import load_module, save_module
-from navhrl.config import register_configs
+from navhrl.cli import compose_config
 from navhrl.modules import HierarchicalSFA
 from navhrl.stages.cells import NETWORKS, _sequences, make_encoder, sequence_key
 from navhrl.stages.common import cache_key, exploration_dataset
@@ -26,11 +25,7 @@ def setup() -> tuple[argparse.Namespace, DictConfig, Path, dict]:
     p.add_argument("overrides", nargs="*")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    register_configs()
-    with initialize_config_dir(
-        config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-    ):
-        cfg = compose("config", overrides=["experiment=paper", "progress=false", *args.overrides])
+    cfg = compose_config(["experiment=paper", "progress=false", *args.overrides])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     splits, _, _ = exploration_dataset(cfg)

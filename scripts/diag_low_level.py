@@ -18,15 +18,13 @@ import copy
 import json
 import math
 import time
-from pathlib import Path
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from hydra import compose, initialize_config_dir
 from oracle_code import oracle_cache
 
-from navhrl.config import register_configs
+from navhrl.cli import compose_config
 from navhrl.envs.motion import compass_step
 from navhrl.envs.pose_cache import N_HEADINGS, PoseCodeCache
 from navhrl.stages.common import make_renderer
@@ -68,11 +66,7 @@ p.add_argument("--unit", type=int, default=0)  # 1: the z-scored cells' directio
 a = p.parse_args()
 torch.set_num_threads(1)
 torch.manual_seed(a.seed)
-register_configs()
-with initialize_config_dir(
-    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-):
-    cfg = compose("config", overrides=["experiment=laptop"])
+cfg = compose_config(["experiment=laptop"])
 world = make_renderer(cfg).world
 spacing = 0.5
 cache = oracle_cache(world, spacing, a.nodes)

@@ -14,11 +14,10 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from oracle_code import oracle_cache
 
+from navhrl.cli import compose_config
 from navhrl.collectors.navigation import NavigationTrainer
-from navhrl.config import register_configs
 from navhrl.envs.pose_cache import CachedNavigationEnv
 from navhrl.stages.common import make_renderer
 from navhrl.stages.navigate import agent_config, navigation_env_kwargs
@@ -32,20 +31,15 @@ p.add_argument("--out", default="outputs/diag/oracle.json")
 p.add_argument("overrides", nargs="*")
 a = p.parse_args()
 torch.set_num_threads(1)
-register_configs()
-with initialize_config_dir(
-    config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None
-):
-    cfg = compose(
-        "config",
-        overrides=[
-            f"agent={'hrl' if a.kind == 'hrl' else 'ddqn'}",
-            "experiment=laptop",
-            f"agent.episodes={a.episodes}",
-            f"agent.cache_spacing={a.spacing}",
-            *a.overrides,
-        ],
-    )
+cfg = compose_config(
+    [
+        f"agent={'hrl' if a.kind == 'hrl' else 'ddqn'}",
+        "experiment=laptop",
+        f"agent.episodes={a.episodes}",
+        f"agent.cache_spacing={a.spacing}",
+        *a.overrides,
+    ]
+)
 agent = agent_config(cfg)
 renderer = make_renderer(cfg)
 world = renderer.world
