@@ -10,10 +10,14 @@ pose-grid cache of the same networks) for the paper's update schedule (1 robot, 
 with live rendering + encoding, to show what limits it. The estimated duration of a 44,000-episode
 run (Figure 9) is given for mean episode lengths of 427 (Table 2's HRL) and 1000 (the cap).
 
-    python -m benchmarks.bench_navigate [--smoke] [--threads 1] [--steps 2000]
+    python -m benchmarks.bench_navigate [--smoke] [--threads 1] [--steps 2000] [overrides ...]
 
-It uses the cached networks of the default config (``navhrl stage=maps`` trains them; the first
-call trains them if missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks.
+It uses the cached networks of the default config, or of the config the Hydra ``overrides`` give
+(e.g. ``experiment=paper``; ``navhrl stage=maps`` trains them; the first call trains them if
+missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks. The row
+``agent=hrl_units`` is the agent that reaches the target at paper scale, with its own schedule
+(with ``experiment=paper``: 64 robots, the 8-step action repeat, one L_DQN update of 256 per 8
+stored decisions and hindsight relabels); ``samples/step`` is measured (L_DQN samples per env step).
 """
 
 from __future__ import annotations
@@ -78,7 +82,7 @@ def throughput_row(name: str, agent, make_env, setup: dict, steps: int, learn: b
     trainer.run_steps(warm)  # fill the memories past their warm-up
     trainer.episodes = max(trainer.episodes, agent.phase1_episodes)  # phase 2: both levels learn
     t = dict(trainer.timings)
-    steps0, start = trainer.env_steps, time.perf_counter()
+    steps0, updates0, start = trainer.env_steps, trainer.low.updates, time.perf_counter()
     trainer.run_steps(max(1, steps // agent.envs))
     wall = time.perf_counter() - start
     n = trainer.env_steps - steps0
@@ -88,7 +92,8 @@ def throughput_row(name: str, agent, make_env, setup: dict, steps: int, learn: b
         "what": name,
         "envs": agent.envs,
         "batch": agent.low.batch_size,
-        "samples/step": agent.low.batch_size * agent.low.updates_per_transition if learn else 0,
+        # L_DQN samples per env step, as measured (an update per decision: fewer than per step)
+        "samples/step": agent.low.batch_size * (trainer.low.updates - updates0) / max(n, 1),
         "steps_per_s": sps,
         "learn_%": 100 * learn_s / wall,
         "h_44k@427": PAPER_EPISODES * 427 / sps / 3600,
@@ -108,10 +113,12 @@ def main() -> None:
         default=2.0,
         help="pose-grid step of the benchmark's cache (lookups cost the same)",
     )
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. experiment=paper")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     overrides = ["stage=navigate", "progress=false", f"agent.cache_spacing={args.cache_spacing}"]
-    cfg = compose_config(overrides + ["debug=smoke"] * args.smoke)
+    overrides += ["debug=smoke"] * args.smoke + args.overrides
+    cfg = compose_config(overrides)
     nets, _, _ = trained_encoders(cfg)
     maps, data, folder = trained_maps(cfg)
     net, gwr = nets["place_cells"], maps["pc_gwr"]
@@ -150,8 +157,11 @@ def main() -> None:
             level.warmup = max(batch, 64)
         return a
 
+    units = agent_config(compose_config([*overrides, "agent=hrl_units"]))
+    units.eval_episodes = 1
     runs = [
         ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, args.steps // 4),
+        ("HRL, agent=hrl_units (update per decision)", units, cached, True, args.steps // 4),
         ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, args.steps),
         ("HRL, batched, 8 samples/step", agent(64, 256, 1 / 32), cached, True, args.steps),
         (
