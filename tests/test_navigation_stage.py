@@ -67,6 +67,33 @@ def test_hrl_units_preset_is_hrl_her_with_the_session_8_overrides() -> None:
     assert agent_folder(preset) != agent_folder(_compose("experiment=paper", "agent=hrl_her"))
 
 
+def test_hrl_units_fast_preset_is_hrl_units_with_a_quarter_of_the_updates() -> None:
+    """``agent=hrl_units_fast``: a quarter of ``hrl_units``' L_DQN updates (8 samples per stored
+    transition instead of 32), target copies after as many transitions, nothing else changed
+    (the same agent folder as the spelled-out overrides)."""
+    fast = _compose("experiment=paper", "agent=hrl_units_fast")
+    units = _compose("experiment=paper", "agent=hrl_units")
+    spelled = _compose(
+        "experiment=paper",
+        "agent=hrl_units",
+        "agent.low.updates_per_transition=0.03125",
+        "agent.low.target_update=250",
+    )
+    assert agent_config(fast) == agent_config(spelled)
+    assert agent_folder(fast) == agent_folder(spelled) != agent_folder(units)
+    a, b = agent_config(fast), agent_config(units)
+    assert a.low.batch_size * a.low.updates_per_transition == 8
+    # stored transitions between target copies: 250 / (1/32) = 1000 / (1/8) = 8000
+    assert a.low.target_update / a.low.updates_per_transition == (
+        b.low.target_update / b.low.updates_per_transition
+    )
+    a.low.updates_per_transition, a.low.target_update = (
+        b.low.updates_per_transition,
+        b.low.target_update,
+    )
+    assert a == b
+
+
 def test_agent_config_typo_is_an_error() -> None:
     with pytest.raises(Exception, match="lerning_rate"):
         _compose("agent.low.lerning_rate=1")
