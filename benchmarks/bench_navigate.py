@@ -92,7 +92,8 @@ def throughput_row(name: str, agent, make_env, setup: dict, steps: int, learn: b
         "what": name,
         "envs": agent.envs,
         "batch": agent.low.batch_size,
-        # L_DQN samples per env step, as measured (an update per decision: fewer than per step)
+        # L_DQN samples per env step, as measured (updates follow the stored transitions, whose
+        # number per env step depends on the action repeat and the hindsight relabels)
         "samples/step": agent.low.batch_size * (trainer.low.updates - updates0) / max(n, 1),
         "steps_per_s": sps,
         "learn_%": 100 * learn_s / wall,
@@ -161,7 +162,7 @@ def main() -> None:
     units.eval_episodes = 1
     runs = [
         ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, args.steps // 4),
-        ("HRL, agent=hrl_units (update per decision)", units, cached, True, args.steps // 4),
+        ("HRL, agent=hrl_units", units, cached, True, args.steps // 4),
         ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, args.steps),
         ("HRL, batched, 8 samples/step", agent(64, 256, 1 / 32), cached, True, args.steps),
         (

@@ -46,6 +46,12 @@ def knn_heading(train_x, train_heading, test_x, k: int = 5) -> torch.Tensor:
     return torch.atan2(s, c)
 
 
+def segment_ids(split, step: int, phase: int) -> torch.Tensor:
+    """``[N, 3]`` (robot, segment, phase) of every ``step``-th frame of one exploration split."""
+    robot, seg = split["robot"][::step].reshape(-1), split["segment"][::step].reshape(-1)
+    return torch.stack([robot, seg, torch.full_like(seg, phase)], -1)
+
+
 def lagged_changes(z, segment, lag: int, keep) -> torch.Tensor:
     """``z[t + lag] - z[t]`` for frame pairs of one segment (turn or run) selected by ``keep``."""
     same = (segment[lag:] == segment[:-lag]).all(-1) & keep[lag:] & keep[:-lag]
@@ -79,17 +85,8 @@ def main() -> None:
         raise SystemExit(f"needs map.hd_frames=all (turning + forward), got {cfg.map.hd_frames}")
     step, phases = int(cfg.map.subsample), ("turning", "forward")
     cells, heading = data["hd_cells"], data["hd_pose"][:, 2]
-    # the map's training frames in order: turning[::step], then forward[::step]
-    segment = torch.cat(
-        [
-            torch.stack(
-                [splits[k]["robot"][::step].reshape(-1), splits[k]["segment"][::step].reshape(-1)]
-                + [torch.full((len(splits[k]["segment"][::step]),), i)],
-                -1,
-            )
-            for i, k in enumerate(phases)
-        ]
-    )
+    # (robot, segment, phase) of the map's frames, in order: turning[::step], forward[::step]
+    segment = torch.cat([segment_ids(splits[k], step, phase) for phase, k in enumerate(phases)])
     if len(segment) != len(cells):
         raise SystemExit(f"{len(segment)} segment ids for {len(cells)} map frames: stale cache?")
     turning = segment[:, 2] == 0
