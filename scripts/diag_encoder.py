@@ -13,7 +13,7 @@ from omegaconf import DictConfig
 from navhrl.checkpoints import load_module, save_module
 from navhrl.cli import compose_config
 from navhrl.modules import HierarchicalSFA
-from navhrl.stages.cells import NETWORKS, _sequences, make_encoder, sequence_key
+from navhrl.stages.cells import NETWORKS, _sequences, make_encoder, sequence_key, slowness_pairs
 from navhrl.stages.common import cache_key, exploration_dataset
 
 
@@ -38,7 +38,7 @@ def trained_network(
     """Network ``name`` (``place_cells`` / ``hd_cells``) and its training seconds (None: loaded)."""
     split, dim_key = NETWORKS[name]
     dim, c = int(cfg.encoder[dim_key]), cfg.camera
-    net = make_encoder(cfg.encoder, dim, (c.height, c.width, 3))
+    net = make_encoder(cfg.encoder, dim, (c.height, c.width, 3), slowness_pairs(cfg, name))
     key = cache_key(cfg, "world", "camera", "explore", "encoder")
     ckpt = Path(cfg.paths.cache_dir) / "diag_encoders" / f"{name}-{key}.safetensors"
     meta = {"kind": name, "output_dim": dim}

@@ -137,3 +137,19 @@ def test_cache_key_leaves_out_options_at_their_neutral_value() -> None:
     del without["encoder"]["place_sequences"]
     assert cache_key(OmegaConf.create(without), "encoder") == enc
     assert cache_key(_compose("encoder.place_sequences=robot"), "encoder") != enc
+
+
+def test_hd_only_options_change_the_encoder_key_but_not_the_agent_folder() -> None:
+    """``encoder.hd_pairs`` retrains the HD network (new encoder and map caches) but the agent,
+    which reads only the place cells and the PC-GWR, keeps its checkpoints."""
+    from navhrl.stages.common import cache_key
+    from navhrl.stages.navigate import agent_folder
+
+    groups = ("world", "camera", "explore", "encoder")
+    for agent in ("hrl", "ddqn"):
+        default = _compose(f"agent={agent}")
+        other = _compose(f"agent={agent}", "encoder.hd_pairs=consecutive")
+        assert cache_key(default, *groups) != cache_key(other, *groups)
+        assert agent_folder(default) == agent_folder(other)
+        fewer = _compose(f"agent={agent}", "encoder.hd_cells=40")  # an older HD option: kept
+        assert agent_folder(fewer) != agent_folder(default)

@@ -118,6 +118,18 @@ def test_training_sequences_cut_by_segment_or_robot(splits) -> None:
         _sequences(td, "phase")
 
 
+def test_hd_pairs_typo_names_the_config_key() -> None:
+    from omegaconf import OmegaConf
+
+    from navhrl.stages.cells import slowness_pairs
+
+    cfg = OmegaConf.create({"encoder": {"hd_pairs": "every"}})
+    with pytest.raises(ValueError, match=r"encoder.hd_pairs must be one of .*'every'"):
+        slowness_pairs(cfg, "hd_cells")
+    assert slowness_pairs(cfg, "place_cells") == "consecutive"
+    assert slowness_pairs(OmegaConf.create({"encoder": {"hd_pairs": "all"}}), "hd_cells") == "all"
+
+
 def test_place_sequences_typo_names_the_config_key() -> None:
     from omegaconf import OmegaConf
 

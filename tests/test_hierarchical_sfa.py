@@ -207,6 +207,24 @@ def test_cached_layer_outputs_equal_recomputing_them(frames: torch.Tensor) -> No
     assert torch.equal(cached(frames), rerun(frames))
 
 
+def test_all_pairs_reach_every_node_and_ignore_the_frame_order(frames: torch.Tensor) -> None:
+    """With ``pairs="all"`` every node rates a feature by its spread within each sequence, so
+    shuffling the frames of a sequence gives the same network; with consecutive frames it
+    does not."""
+    cfg = {**SMALL, "noise_var": 0.0, "use_ica": False}
+    seqs = list(frames.split(15))  # 20 short sequences, like forward runs
+    gen = torch.Generator().manual_seed(0)
+    shuffled = [s[torch.randperm(len(s), generator=gen)] for s in seqs]
+    model = HierarchicalSFA(**cfg, pairs="all").fit(seqs)
+    assert all(layer.sfa1.pairs == layer.sfa2.pairs == "all" for layer in model.layers)
+    again = HierarchicalSFA(**cfg, pairs="all").fit(shuffled)
+    torch.testing.assert_close(again(frames), model(frames), atol=2e-3, rtol=1e-3)
+    ordered = HierarchicalSFA(**cfg).fit(seqs)
+    assert all(layer.sfa1.pairs == "consecutive" for layer in ordered.layers)
+    reordered = HierarchicalSFA(**cfg).fit(shuffled)
+    assert (reordered(frames) - ordered(frames)).abs().max() > 0.1
+
+
 def test_fit_on_list_of_sequences(frames: torch.Tensor) -> None:
     model = HierarchicalSFA(**{**SMALL, "use_ica": False}).fit([frames[:150], frames[150:]])
     assert model(frames[:4].float() / 255).shape == (4, 4)

@@ -166,6 +166,81 @@ def test_sequence_boundaries_are_respected() -> None:
     assert float(concatenated.delta[0]) > 1.5 * float(sfa.delta[0])
 
 
+def _labelled_sequences(
+    seed: int = 0, label_noise: float = 0.0
+) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Sequences of unequal length (mixed into 3-D) of a label, constant within each sequence up
+    to i.i.d. noise of std ``label_noise`` per frame, and a 2-D random walk with steps of std 0.1:
+    smooth from frame to frame but wandering within every sequence (as a heading with a little
+    drift and a position along a straight run)."""
+    gen = torch.Generator().manual_seed(seed)
+    mix = torch.randn(3, 3, generator=gen, dtype=F64)
+    seqs, labels = [], []
+    for length in torch.randint(5, 60, (80,), generator=gen).tolist():
+        label = torch.full((length, 1), float(torch.randn(1, generator=gen, dtype=F64)))
+        noisy = label + label_noise * torch.randn(length, 1, generator=gen, dtype=F64)
+        walk = torch.cumsum(0.1 * torch.randn(length, 2, generator=gen, dtype=F64), 0)
+        walk = walk + torch.randn(1, 2, generator=gen, dtype=F64)
+        seqs.append(torch.cat([noisy, walk], 1) @ mix + 1.0)
+        labels.append(label[:, 0])
+    return seqs, labels
+
+
+def test_all_pairs_delta_is_twice_the_pooled_within_sequence_variance() -> None:
+    seqs, _ = _labelled_sequences(label_noise=0.1)
+    sfa = SFA(3, pairs="all").fit(seqs)
+    ys = [sfa(s) for s in seqs]
+    y = torch.cat(ys)
+    torch.testing.assert_close(y.T @ y / len(y), torch.eye(3, dtype=F64), atol=1e-9, rtol=0)
+    scatter = sum((v - v.mean(0)).T @ (v - v.mean(0)) for v in ys)
+    within = 2 * scatter / sum(len(s) - 1 for s in seqs)
+    torch.testing.assert_close(within, torch.diag(sfa.delta), atol=1e-9, rtol=0)
+    # the mean over all ordered frame pairs of one sequence, for sequences of equal length
+    equal = [s[:5] for s in seqs]
+    sfa5 = SFA(3, pairs="all").fit(equal)
+    pair = [(sfa5(s)[:, None] - sfa5(s)[None]) for s in equal]
+    pair_cov = sum(torch.einsum("ijk,ijl->kl", d, d) for d in pair) / (len(equal) * 5 * 4)
+    torch.testing.assert_close(pair_cov, torch.diag(sfa5.delta), atol=1e-9, rtol=0)
+
+
+def test_all_pairs_finds_the_latent_that_is_constant_within_each_sequence() -> None:
+    exact, labels = _labelled_sequences()
+    label = torch.cat(labels)
+    slowest = SFA(1, pairs="all").fit(exact)
+    assert float(slowest.delta[0]) < 1e-9  # constant within every sequence: costs nothing
+    assert _abs_corr(slowest(torch.cat(exact))[:, 0], label) > 0.999999
+    # With frame noise on the label (std 0.1: consecutive differences of variance 0.02 against
+    # the walk's 0.01) consecutive differences pick the walk, all pairs still the label (within
+    # variance 0.01 against the walk's ~0.05).
+    noisy, _ = _labelled_sequences(label_noise=0.1)
+    x = torch.cat(noisy)
+    assert _abs_corr(SFA(1, pairs="all").fit(noisy)(x)[:, 0], label) > 0.99
+    assert _abs_corr(SFA(1).fit(noisy)(x)[:, 0], label) < 0.5
+
+
+def test_all_pairs_ignores_frame_order_and_streams_in_chunks() -> None:
+    seqs, _ = _labelled_sequences(seed=1)
+    sfa = SFA(2, pairs="all").fit(seqs)
+    gen = torch.Generator().manual_seed(2)
+    shuffled = SFA(2, pairs="all").fit([s[torch.randperm(len(s), generator=gen)] for s in seqs])
+    torch.testing.assert_close(shuffled.delta, sfa.delta, atol=1e-12, rtol=1e-9)
+    streamed = SFA(2, pairs="all")
+    for s in seqs:
+        for i, chunk in enumerate(s.split(7)):
+            streamed.partial_fit(chunk, new_sequence=i == 0)
+    streamed.finalize()
+    torch.testing.assert_close(streamed.weight, sfa.weight, atol=1e-10, rtol=1e-8)
+    parallel = torch.stack([seqs[0][:5], seqs[1][:5]], 1)  # [T, S=2, D]: two sequences
+    torch.testing.assert_close(
+        SFA(2, pairs="all").fit(parallel).delta,
+        SFA(2, pairs="all").fit([seqs[0][:5], seqs[1][:5]]).delta,
+        atol=1e-12,
+        rtol=1e-9,
+    )
+    with pytest.raises(ValueError, match=r"pairs must be one of \(.*\), got 'al'"):
+        SFA(2, pairs="al")
+
+
 # ------------------------------------------------------ independent implementation
 def test_delta_matches_sklearn_sfa() -> None:
     sksfa = pytest.importorskip("sksfa")

@@ -106,13 +106,13 @@ def _check_geometry(layer: int, geo: _Geometry) -> None:
 class _SFALayer(nn.Module):
     """One layer: a single node (weights shared by all positions) applied to every patch."""
 
-    def __init__(self, geo: _Geometry, rank_tol: float) -> None:
+    def __init__(self, geo: _Geometry, rank_tol: float, pairs: str = "consecutive") -> None:
         super().__init__()
         self.geo = geo
         spec = geo.spec
-        self.sfa1 = SFA(spec.sfa_dim, rank_tol=rank_tol)
+        self.sfa1 = SFA(spec.sfa_dim, rank_tol=rank_tol, pairs=pairs)
         self.expand = QuadraticExpansion(spec.sfa_dim)
-        self.sfa2 = SFA(geo.output_dim, rank_tol=rank_tol)
+        self.sfa2 = SFA(geo.output_dim, rank_tol=rank_tol, pairs=pairs)
 
     def patches(self, grid: Tensor) -> Tensor:
         """``[B, H, W, C]`` -> ``[B, grid_h, grid_w, field_h * field_w * C]`` via ``unfold``.
@@ -219,6 +219,8 @@ class HierarchicalSFA(nn.Module):
         forward_chunk: frames per chunk in the forward pass (bounds memory, keeps caches warm).
         seed: seed for the training noise and the ICA initialisation.
         cache_outputs: keep each trained layer's outputs for the next layer's training.
+        pairs: which frame pairs of a sequence every SFA node's slowness compares,
+            ``"consecutive"`` (Eq. 1) or ``"all"`` (see :class:`SFA`).
     """
 
     def __init__(
@@ -234,6 +236,7 @@ class HierarchicalSFA(nn.Module):
         forward_chunk: int = 32,
         seed: int = 0,
         cache_outputs: bool = True,
+        pairs: str = "consecutive",
     ) -> None:
         super().__init__()
         if len(image_shape) != 3 or min(image_shape) < 1:
@@ -252,7 +255,7 @@ class HierarchicalSFA(nn.Module):
         if not specs:
             raise ValueError("HierarchicalSFA: need at least one layer")
         self.geometry = self._build_geometry(specs, noise_var)
-        self.layers = nn.ModuleList(_SFALayer(g, rank_tol) for g in self.geometry)
+        self.layers = nn.ModuleList(_SFALayer(g, rank_tol, pairs) for g in self.geometry)
         top_grid = self.geometry[-1].spec.grid
         self.top_dim = top_grid[0] * top_grid[1] * self.output_dim
         ica_kwargs = {"seed": seed, **dict(ica or {})}

@@ -12,6 +12,8 @@ from torch import Tensor, nn
 __all__ = ["SFA"]
 
 _F64 = torch.float64
+#: which frame pairs of a sequence the slowness compares (see :class:`SFA`)
+PAIRS = ("consecutive", "all")
 
 PIECE_BYTES = 8 << 20  # float64 bytes per time slice of a chunk (cache-sized copies) ...
 PIECE_MIN_ROWS = 1024  # ... but enough rows per slice for efficient Gram products
@@ -134,9 +136,22 @@ class SFA(nn.Module):
     whitening directions whose variance is below ``rank_tol`` times the largest one (with a
     warning saying how many were dropped).
 
+    Which frame pairs the slowness compares (``pairs``):
+
+    * ``"consecutive"`` (Eq. 1): ``dx[t] = x[t+1] - x[t]``, as above.
+    * ``"all"``: every pair of frames of one sequence: ``dcov`` is twice the pooled
+      within-sequence covariance, ``2 sum_seq sum_t (x_t - mean_seq)(x_t - mean_seq)^T /
+      sum_seq (T_seq - 1)`` (for sequences of equal length, the mean of ``(x_i - x_j)
+      (x_i - x_j)^T`` over all ordered pairs ``i != j`` of a sequence). This is graph-based SFA
+      with a fully connected graph per sequence (Escalante-B. & Wiskott 2013, JMLR 14, the
+      "clustered" training graph): the slowest features are the ones most constant within each
+      sequence, whatever the order of its frames. For unit-variance white noise both give
+      ``delta = 2``.
+
     Args:
         output_dim: number of slow features to keep.
         rank_tol: relative eigenvalue threshold below which input directions are dropped.
+        pairs: ``"consecutive"`` or ``"all"`` (see above).
     """
 
     weight: Tensor
@@ -146,14 +161,17 @@ class SFA(nn.Module):
 
     _BUFFERS = ("weight", "bias", "mean", "delta")
 
-    def __init__(self, output_dim: int, rank_tol: float = 1e-8) -> None:
+    def __init__(self, output_dim: int, rank_tol: float = 1e-8, pairs: str = "consecutive") -> None:
         super().__init__()
         if int(output_dim) != output_dim or output_dim < 1:
             raise ValueError(f"SFA: output_dim must be a positive integer, got {output_dim!r}")
         if not 0.0 <= rank_tol < 1.0:
             raise ValueError(f"SFA: rank_tol must be in [0, 1), got {rank_tol!r}")
+        if pairs not in PAIRS:
+            raise ValueError(f"SFA: pairs must be one of {PAIRS}, got {pairs!r}")
         self.output_dim = int(output_dim)
         self.rank_tol = float(rank_tol)
+        self.pairs = pairs
         # Trained state (empty until fit); float64 for precision, cast to the input dtype on use.
         self.register_buffer("weight", torch.empty(0, self.output_dim, dtype=_F64))  # [D, out]
         self.register_buffer("bias", torch.empty(0, dtype=_F64))  # [out] = -mean @ weight
@@ -185,6 +203,10 @@ class SFA(nn.Module):
         self._n_diff = 0
         self._last: Tensor | None = None  # last row(s) of the open sequence, [S, D]
         self._open_len = 0
+        # pairs="all": the open sequence's sums per parallel stream [S, D], and the closed
+        # sequences' sum_seq sum sum^T / T_seq (outer minus this is the within-sequence scatter)
+        self._open_sum: Tensor | None = None
+        self._mean_outer: Tensor | None = None
 
     def reset(self) -> SFA:
         """Forget the trained state and any accumulated statistics."""
@@ -200,7 +222,10 @@ class SFA(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def extra_repr(self) -> str:
-        return f"input_dim={self.input_dim}, output_dim={self.output_dim}, rank_tol={self.rank_tol}"
+        return (
+            f"input_dim={self.input_dim}, output_dim={self.output_dim}, "
+            f"rank_tol={self.rank_tol}, pairs={self.pairs!r}"
+        )
 
     # --------------------------------------------------------------- training
     def fit(self, x: Tensor | Sequence[Tensor]) -> SFA:
@@ -260,6 +285,11 @@ class SFA(nn.Module):
                 "SFA: a sequence of length 1 was given; need at least 2 time steps "
                 "to take a time difference"
             )
+        if self._open_sum is not None:  # pairs="all": the sequence's mean part of its scatter
+            s = self._open_sum
+            self._mean_outer += s.T @ s / self._open_len
+            self._n_diff += s.shape[0] * (self._open_len - 1)
+            self._open_sum = None
         self._last = None
         self._open_len = 0
 
@@ -293,7 +323,10 @@ class SFA(nn.Module):
         self._sum += xs.view(-1, dim).sum(0)
         add_gram(self._outer, xs.view(-1, dim))
         self._n += t * seqs
-        if buf.shape[0] > 1:  # differences along time, across the slice boundary too
+        if self.pairs == "all":
+            piece_sum = xs.sum(0)
+            self._open_sum = piece_sum if self._open_sum is None else self._open_sum + piece_sum
+        elif buf.shape[0] > 1:  # differences along time, across the slice boundary too
             dx = torch.sub(buf[1:], buf[:-1])
             add_gram(self._dsum, dx.view(-1, dim))
             self._n_diff += dx.shape[0] * seqs
@@ -307,6 +340,8 @@ class SFA(nn.Module):
         self._sum = x.new_zeros(dim, dtype=_F64)
         self._outer = x.new_zeros(dim, dim, dtype=_F64)
         self._dsum = x.new_zeros(dim, dim, dtype=_F64)
+        if self.pairs == "all":
+            self._mean_outer = x.new_zeros(dim, dim, dtype=_F64)
 
     def finalize(self) -> SFA:
         """Solve the SFA problem from the accumulated statistics and free them."""
@@ -318,7 +353,11 @@ class SFA(nn.Module):
         n, dim = self._n, self._dim
         mu = self._sum / n
         cov = symmetric_from_upper(self._outer) / n - torch.outer(mu, mu)
-        dcov = symmetric_from_upper(self._dsum) / self._n_diff
+        if self.pairs == "all":  # 2 x the pooled within-sequence covariance
+            scatter = symmetric_from_upper(self._outer) - self._mean_outer
+            dcov = 2.0 * scatter / self._n_diff
+        else:
+            dcov = symmetric_from_upper(self._dsum) / self._n_diff
         mean = self._shift + mu
         weight, delta = self._solve(cov, dcov, n, dim)
         dev = self.weight.device

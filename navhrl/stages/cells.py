@@ -17,11 +17,25 @@ from navhrl.cell_analysis import entropies, knn_decoding_error, pose_grid, probe
 from navhrl.checkpoints import load_module, save_module
 from navhrl.io import cache_lock, write_json
 from navhrl.modules import HierarchicalSFA
-from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
+from navhrl.modules.sfa import PAIRS
+from navhrl.stages.common import (
+    HD_ONLY,
+    cache_key,
+    exploration_dataset,
+    hd_variant,
+    make_renderer,
+)
 from navhrl.viz import save_figure
 from navhrl.viz_cells import figure5, figure6
 
-__all__ = ["NETWORKS", "cells_stage", "make_encoder", "sequence_key", "trained_encoders"]
+__all__ = [
+    "NETWORKS",
+    "cells_stage",
+    "make_encoder",
+    "sequence_key",
+    "slowness_pairs",
+    "trained_encoders",
+]
 
 log = logging.getLogger(__name__)
 
@@ -34,9 +48,13 @@ NETWORKS = {
 
 
 def make_encoder(
-    enc: DictConfig, output_dim: int, image_shape: tuple[int, int, int]
+    enc: DictConfig,
+    output_dim: int,
+    image_shape: tuple[int, int, int],
+    pairs: str = "consecutive",
 ) -> HierarchicalSFA:
-    """An untrained hierarchical SFA network from the ``encoder`` config group."""
+    """An untrained hierarchical SFA network from the ``encoder`` config group whose SFA nodes
+    compare the frame ``pairs`` given (see :class:`navhrl.modules.SFA`)."""
     return HierarchicalSFA(
         output_dim,
         image_shape=image_shape,
@@ -47,6 +65,7 @@ def make_encoder(
         rank_tol=enc.rank_tol,
         chunk_size=enc.chunk_size,
         seed=enc.seed,
+        pairs=pairs,
     )
 
 
@@ -65,21 +84,33 @@ def _sequences(split: TensorDict, by: str = "segment") -> list[torch.Tensor]:
     return [s for s in seqs if s.shape[0] >= 2]
 
 
+def _network_option(cfg: DictConfig, name: str, owner: str, key: str, choices, others: str) -> str:
+    """``encoder.<key>`` (one of ``choices``) for network ``owner``, ``others`` for the rest."""
+    if name != owner:
+        return others
+    value = str(cfg.encoder[key])
+    if value not in choices:
+        raise ValueError(f"encoder.{key} must be one of {choices}, got {value!r}")
+    return value
+
+
 def sequence_key(cfg: DictConfig, name: str) -> str:
     """How network ``name``'s training frames are cut into sequences: the place-cell network by
     ``encoder.place_sequences``, the others at segment boundaries."""
-    if name != "place_cells":
-        return "segment"
-    key = str(cfg.encoder.place_sequences)
-    if key not in SEQUENCE_KEYS:
-        raise ValueError(f"encoder.place_sequences must be one of {SEQUENCE_KEYS}, got {key!r}")
-    return key
+    return _network_option(cfg, name, "place_cells", "place_sequences", SEQUENCE_KEYS, "segment")
+
+
+def slowness_pairs(cfg: DictConfig, name: str) -> str:
+    """Which frame pairs of a sequence network ``name``'s slowness compares: the HD-cell
+    network's by ``encoder.hd_pairs``, the others consecutive frames (Eq. 1)."""
+    return _network_option(cfg, name, "hd_cells", "hd_pairs", PAIRS, "consecutive")
 
 
 def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[str, Any], Path]:
-    """The stage's networks, trained once per config and cached as safetensors checkpoints."""
+    """The stage's networks, trained once per config and cached as safetensors checkpoints
+    (``<name>.safetensors``; the HD network's name carries :func:`hd_variant`)."""
     splits, _, _ = exploration_dataset(cfg)
-    key = cache_key(cfg, "world", "camera", "explore", "encoder")
+    key = cache_key(cfg, "world", "camera", "explore", "encoder", ignore=HD_ONLY)
     folder = Path(cfg.paths.cache_dir) / "encoders" / f"{cfg.world.layout}-{key}"
     with cache_lock(folder):
         nets, timings = _trained_encoders(cfg, splits, folder)
@@ -101,8 +132,10 @@ def _trained_encoders(
                 f"dataset has none (set explore.{split_name}_frames > 0)"
             )
         dim = int(cfg.encoder[dim_key])
-        net = make_encoder(cfg.encoder, dim, image_shape).to(cfg.device)
-        path = folder / f"{name}.safetensors"
+        net = make_encoder(cfg.encoder, dim, image_shape, slowness_pairs(cfg, name))
+        net = net.to(cfg.device)
+        variant = hd_variant(cfg) if name == "hd_cells" else ""
+        path = folder / f"{name}{variant}.safetensors"
         meta = {"kind": name, "output_dim": dim, "image_shape": list(image_shape)}
         if path.is_file():
             nets[name] = load_module(net, path, expect=meta)

@@ -22,7 +22,7 @@ from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
 from navhrl.io import cache_lock
 
-__all__ = ["make_renderer", "cache_key", "exploration_dataset"]
+__all__ = ["HD_ONLY", "make_renderer", "cache_key", "hd_variant", "exploration_dataset"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,7 @@ ANALYSIS_KEYS = ("analysis", "resume")
 NEUTRAL = {
     ("camera", "wall_landmarks"): 0.0,
     ("encoder", "place_sequences"): "segment",
+    ("encoder", "hd_pairs"): "consecutive",
     ("agent", "neighbour_subgoals"): False,
     ("agent", "no_return"): False,
     ("agent", "no_hub_subgoals"): False,
@@ -50,23 +51,41 @@ NEUTRAL = {
     ("agent", "option_unit"): "step",
     ("agent", "node_change_per"): "step",
 }
+#: options that shape only the head-direction network and the HD-GWR: left out of the keys of
+#: the folders they share with the place-cell artefacts (encoders, maps) and of the agent's,
+#: which reads only the place cells and the PC-GWR, so changing them retrains nothing else;
+#: the HD artefacts carry them in their file names instead (``hd_variant``). The HD options
+#: older than this list stay in the keys, so the caches made before it keep their folders.
+HD_ONLY = frozenset({("encoder", "hd_pairs")})
 _ABSENT = object()
 
 
-def cache_key(cfg: DictConfig, *groups: str) -> str:
+def cache_key(cfg: DictConfig, *groups: str, ignore: frozenset = frozenset()) -> str:
     """A short hash of the config groups that determine a cached artefact (their ``analysis``
-    sub-configs and ``resume`` flags left out: changing a plot grid must not retrain a network)."""
+    sub-configs and ``resume`` flags left out: changing a plot grid must not retrain a network;
+    ``ignore``: further ``(group, key)`` pairs that do not shape this artefact)."""
     payload = {}
     for g in groups:
         values = OmegaConf.to_container(cfg[g], resolve=True)
         payload[g] = {
             k: v
             for k, v in values.items()
-            if k not in ANALYSIS_KEYS and NEUTRAL.get((g, k), _ABSENT) != v
+            if k not in ANALYSIS_KEYS and NEUTRAL.get((g, k), _ABSENT) != v and (g, k) not in ignore
         }
     payload["format_version"] = FORMAT_VERSION
     text = json.dumps(payload, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def hd_variant(cfg: DictConfig) -> str:
+    """File-name suffix of the artefacts the ``HD_ONLY`` options shape (HD network, HD-GWR and
+    its data): ``""`` at their neutral values, else e.g. ``".hd_pairs-all"``."""
+    parts = []
+    for group, key in sorted(HD_ONLY):
+        value = cfg[group][key]
+        if NEUTRAL.get((group, key), _ABSENT) != value:
+            parts.append(f".{key}-{value}")
+    return "".join(parts)
 
 
 def exploration_dataset(cfg: DictConfig) -> tuple[dict, dict, Path]:

@@ -25,7 +25,13 @@ from navhrl.map_analysis import (
 )
 from navhrl.modules import TopologicalMap
 from navhrl.stages.cells import trained_encoders
-from navhrl.stages.common import cache_key, exploration_dataset, make_renderer
+from navhrl.stages.common import (
+    HD_ONLY,
+    cache_key,
+    exploration_dataset,
+    hd_variant,
+    make_renderer,
+)
 from navhrl.viz import save_figure
 from navhrl.viz_maps import figure7
 
@@ -44,30 +50,46 @@ def _frames(splits: dict, names: tuple[str, ...], step: int) -> tuple[torch.Tens
     return pixels, torch.cat([td["pose"][::step] for td in parts])
 
 
+PC_DATA, HD_DATA = ("pc_cells", "pc_pose"), ("hd_cells", "hd_pose")
+
+
 def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tensor]:
     """Cell activities along the exploration trajectories (cached). PC-GWR learns from the place
     cells of all exploration frames; HD-GWR from the HD cells of ``map.hd_frames``: ``forward``
     (the HD network's own forward runs) or ``all`` (turning + forward: every turn sweeps 180-360
-    deg on the spot, so all headings are seen at every place, Section 5.3)."""
-    path = folder / "map_data.safetensors"
-    if path.is_file():
-        return load_file(str(path))
+    deg on the spot, so all headings are seen at every place, Section 5.3).
+
+    Stored in ``map_data.safetensors``, the HD part of an :func:`hd_variant` in
+    ``map_data<variant>.safetensors``."""
     if cfg.map.hd_frames not in HD_FRAMES:
         raise ValueError(f"map.hd_frames must be one of {HD_FRAMES}, got {cfg.map.hd_frames!r}")
+    pc_path = folder / "map_data.safetensors"
+    hd_path = folder / f"map_data{hd_variant(cfg)}.safetensors"
+    pc = load_file(str(pc_path)) if pc_path.is_file() else {}
+    hd = load_file(str(hd_path)) if hd_path.is_file() else {}
+    data = {k: pc[k] for k in PC_DATA if k in pc} | {k: hd[k] for k in HD_DATA if k in hd}
+    if len(data) == len(PC_DATA) + len(HD_DATA):
+        return data
     splits, _, _ = exploration_dataset(cfg)
     step = int(cfg.map.subsample)
     pixels, pose = _frames(splits, ("turning", "forward"), step)
-    pc_cells = encode_frames(nets["place_cells"], pixels)
-    if cfg.map.hd_frames == "all":
-        hd_cells, hd_pose = encode_frames(nets["hd_cells"], pixels), pose.clone()
-    else:
-        hd_pixels, hd_pose = _frames(splits, ("forward",), step)
-        hd_cells = encode_frames(nets["hd_cells"], hd_pixels)
-    data = {"pc_cells": pc_cells, "pc_pose": pose, "hd_cells": hd_cells, "hd_pose": hd_pose}
+    if "pc_cells" not in data:
+        data |= {"pc_cells": encode_frames(nets["place_cells"], pixels), "pc_pose": pose}
+    if "hd_cells" not in data:
+        if cfg.map.hd_frames == "all":
+            hd_cells, hd_pose = encode_frames(nets["hd_cells"], pixels), pose.clone()
+        else:
+            hd_pixels, hd_pose = _frames(splits, ("forward",), step)
+            hd_cells = encode_frames(nets["hd_cells"], hd_pixels)
+        data |= {"hd_cells": hd_cells, "hd_pose": hd_pose}
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file({k: v.contiguous() for k, v in data.items()}, str(tmp))
-    tmp.replace(path)
+    for path, keys in ((pc_path, PC_DATA), (hd_path, HD_DATA)):  # may be one file: two writes
+        stored = load_file(str(path)) if path.is_file() else {}
+        if any(k not in stored for k in keys):
+            tmp = path.with_name(f".{path.name}.tmp")
+            merged = stored | {k: data[k].contiguous() for k in keys}
+            save_file(merged, str(tmp))
+            tmp.replace(path)
     return data
 
 
@@ -87,7 +109,7 @@ def trained_maps(
 ) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor], Path]:
     """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached."""
     nets, _, _ = trained_encoders(cfg)
-    key = cache_key(cfg, "world", "camera", "explore", "encoder", "map")
+    key = cache_key(cfg, "world", "camera", "explore", "encoder", "map", ignore=HD_ONLY)
     folder = Path(cfg.paths.cache_dir) / "maps" / f"{cfg.world.layout}-{key}"
     with cache_lock(folder):
         maps, data = _trained_maps(cfg, nets, folder)
@@ -104,7 +126,7 @@ def _trained_maps(
         ("pc_gwr", data["pc_cells"], int(cfg.map.nodes), pc_kwargs),
         ("hd_gwr", data["hd_cells"], int(cfg.map.hd_nodes), hd_kwargs),
     ):
-        path = folder / f"{name}.safetensors"
+        path = folder / f"{name}{hd_variant(cfg) if name == 'hd_gwr' else ''}.safetensors"
         meta = {"kind": name, "n_nodes": size, "dim": int(cells.shape[-1])}
         if path.is_file():
             maps[name] = load_module(TopologicalMap(cfg.map.normalise), path, expect=meta)

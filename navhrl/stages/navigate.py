@@ -38,7 +38,7 @@ from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.map_analysis import node_regions
 from navhrl.nav_analysis import table1_columns, table1_markdown, table2_row
 from navhrl.stages.cells import trained_encoders
-from navhrl.stages.common import cache_key, make_renderer
+from navhrl.stages.common import HD_ONLY, cache_key, make_renderer
 from navhrl.stages.maps import trained_maps
 from navhrl.tracking import log_figures, log_metrics, log_summary
 from navhrl.transforms import EncoderTransform, MapTransform
@@ -95,12 +95,13 @@ def _pose_cache(cfg, renderer, encoder, gwr, spacing: float, path: Path) -> Pose
 def agent_folder(cfg: DictConfig) -> Path:
     """The agent's cache entry, ``paths.cache_dir/agents/<layout>-<kind>-<hash>``: its checkpoints,
     keyed by everything that shapes the training run (the map only for the hierarchical agent,
-    whose states and subgoals it defines), so a rerun of the same job, in any run folder or
-    sweep, resumes from the last checkpoint instead of starting over."""
+    whose states and subgoals it defines; not the options in ``HD_ONLY``), so a rerun of the
+    same job, in any run folder or sweep, resumes from the last checkpoint instead of starting
+    over."""
     groups = ["world", "camera", "explore", "encoder", "env", "agent"]
     if cfg.agent.kind == "hrl":
         groups.insert(4, "map")
-    key = cache_key(cfg, *groups)
+    key = cache_key(cfg, *groups, ignore=HD_ONLY)
     return Path(cfg.paths.cache_dir) / "agents" / f"{cfg.world.layout}-{cfg.agent.kind}-{key}"
 
 

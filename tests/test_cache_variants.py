@@ -1,0 +1,51 @@
+"""HD-only options (``navhrl.stages.common.HD_ONLY``) retrain the HD network and the HD-GWR
+only: the place-cell network, the PC-GWR and their data stay in the shared cache folders."""
+
+from __future__ import annotations
+
+import torch
+from safetensors.torch import load_file
+
+from navhrl.cli import compose_config
+from navhrl.stages.cells import trained_encoders
+from navhrl.stages.common import hd_variant
+from navhrl.stages.maps import trained_maps
+
+
+def _stamps(folder) -> dict[str, int]:
+    return {p.name: p.stat().st_mtime_ns for p in folder.iterdir() if p.suffix == ".safetensors"}
+
+
+def test_hd_pairs_variants_share_the_place_cell_artefacts(tmp_path) -> None:
+    base = ["debug=smoke", f"paths.cache_dir={tmp_path}", "encoder.baseline=false"]
+    old = compose_config([*base, "encoder.hd_pairs=consecutive"])
+    new = compose_config([*base, "encoder.hd_pairs=all"])
+    assert hd_variant(old) == "" and hd_variant(new) == ".hd_pairs-all"
+
+    old_maps, old_data, maps_dir = trained_maps(old)
+    old_nets, _, enc_dir = trained_encoders(old)
+    before = _stamps(enc_dir) | _stamps(maps_dir)
+    new_maps, new_data, new_maps_dir = trained_maps(new)
+    new_nets, _, new_enc_dir = trained_encoders(new)
+    assert (new_enc_dir, new_maps_dir) == (enc_dir, maps_dir)
+    after = _stamps(enc_dir) | _stamps(maps_dir)
+    # the place-cell artefacts were loaded, not made again; the HD ones are new files
+    for name in ("place_cells.safetensors", "pc_gwr.safetensors", "map_data.safetensors"):
+        assert after[name] == before[name], name
+    assert set(after) - set(before) == {
+        "hd_cells.hd_pairs-all.safetensors",
+        "hd_gwr.hd_pairs-all.safetensors",
+        "map_data.hd_pairs-all.safetensors",
+    }
+    assert torch.equal(old_data["pc_cells"], new_data["pc_cells"])
+    assert torch.equal(old_maps["pc_gwr"].gwr.weights, new_maps["pc_gwr"].gwr.weights)
+    assert not torch.equal(old_data["hd_cells"], new_data["hd_cells"])
+    assert [layer.sfa1.pairs for layer in new_nets["hd_cells"].layers] == ["all"] * 3
+    assert all(layer.sfa1.pairs == "consecutive" for layer in old_nets["hd_cells"].layers)
+    # each variant's files hold its own data, and a rerun finds them
+    stored = load_file(str(maps_dir / "map_data.hd_pairs-all.safetensors"))
+    assert torch.equal(stored["hd_cells"], new_data["hd_cells"])
+    again_maps, again_data, _ = trained_maps(old)
+    assert torch.equal(again_data["hd_cells"], old_data["hd_cells"])
+    assert torch.equal(again_maps["hd_gwr"].gwr.weights, old_maps["hd_gwr"].gwr.weights)
+    assert _stamps(enc_dir) | _stamps(maps_dir) == after
