@@ -120,6 +120,7 @@ class MapConfig:
     seed: int = 0
     normalise: str = "unit"
     hd_frames: str = "all"
+    hd_projection: int = 0
     gwr: GWRConfig = field(default_factory=GWRConfig)
     hd_gwr: dict[str, Any] = field(default_factory=dict)
 

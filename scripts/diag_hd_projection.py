@@ -26,9 +26,10 @@ from navhrl.cell_analysis import pose_grid, probe
 from navhrl.cli import compose_config
 from navhrl.map_analysis import orientation_error, preferred_headings
 from navhrl.modules.gwr import GWR
+from navhrl.modules.topological_map import consecutive_changes, turn_vs_run_directions
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import exploration_dataset, make_renderer
-from navhrl.stages.maps import gwr_constants, trained_maps
+from navhrl.stages.maps import gwr_constants, segment_ids, trained_maps
 
 
 def unit(x: torch.Tensor) -> torch.Tensor:
@@ -44,28 +45,6 @@ def knn_heading(train_x, train_heading, test_x, k: int = 5) -> torch.Tensor:
     idx = torch.cdist(test_x, train_x).topk(k, largest=False).indices
     s, c = torch.sin(train_heading)[idx].mean(1), torch.cos(train_heading)[idx].mean(1)
     return torch.atan2(s, c)
-
-
-def segment_ids(split, step: int, phase: int) -> torch.Tensor:
-    """``[N, 3]`` (robot, segment, phase) of every ``step``-th frame of one exploration split."""
-    robot, seg = split["robot"][::step].reshape(-1), split["segment"][::step].reshape(-1)
-    return torch.stack([robot, seg, torch.full_like(seg, phase)], -1)
-
-
-def lagged_changes(z, segment, lag: int, keep) -> torch.Tensor:
-    """``z[t + lag] - z[t]`` for frame pairs of one segment (turn or run) selected by ``keep``."""
-    same = (segment[lag:] == segment[:-lag]).all(-1) & keep[lag:] & keep[:-lag]
-    return (z[lag:] - z[:-lag])[same]
-
-
-def turn_vs_run_directions(turn_changes, run_changes) -> tuple[torch.Tensor, torch.Tensor]:
-    """Generalised eigenvectors ``W`` (columns) and ratios of ``A w = ratio B w``, largest first."""
-    a = turn_changes.T.double() @ turn_changes.double() / len(turn_changes)
-    b = run_changes.T.double() @ run_changes.double() / len(run_changes)
-    b = b + 1e-6 * b.trace() / len(b) * torch.eye(len(b), dtype=b.dtype)
-    inv_l = torch.linalg.inv(torch.linalg.cholesky(b))
-    ratios, vecs = torch.linalg.eigh(inv_l @ a @ inv_l.T)
-    return (inv_l.T @ vecs).flip(-1).float(), ratios.flip(0)
 
 
 def main() -> None:
@@ -114,9 +93,9 @@ def main() -> None:
     ]
     mean, std = cells.mean(0), cells.std(0).clamp(min=1e-12)
     z, z_test = unit((cells - mean) / std), unit((test - mean) / std)
-    w, ratios = turn_vs_run_directions(
-        lagged_changes(z, segment, 1, turning), lagged_changes(z, segment, args.lag, ~turning)
-    )
+    turn_changes = consecutive_changes(z, segment, turning)
+    run_changes = consecutive_changes(z, segment, ~turning, args.lag)
+    w, ratios = turn_vs_run_directions(turn_changes, run_changes)
     print("turn / run variance ratios:", [round(float(r), 1) for r in ratios[:8]])
     _, hd_kwargs = gwr_constants(cfg)
     for k in (int(d) for d in args.dims.split(",")):

@@ -3,6 +3,7 @@ only: the place-cell network, the PC-GWR and their data stay in the shared cache
 
 from __future__ import annotations
 
+import pytest
 import torch
 from safetensors.torch import load_file
 
@@ -49,3 +50,28 @@ def test_hd_pairs_variants_share_the_place_cell_artefacts(tmp_path) -> None:
     assert torch.equal(again_data["hd_cells"], old_data["hd_cells"])
     assert torch.equal(again_maps["hd_gwr"].gwr.weights, old_maps["hd_gwr"].gwr.weights)
     assert _stamps(enc_dir) | _stamps(maps_dir) == after
+
+
+def test_hd_projection_refits_only_the_hd_gwr(tmp_path) -> None:
+    base = ["debug=smoke", f"paths.cache_dir={tmp_path}", "encoder.baseline=false"]
+    plain_maps, _, folder = trained_maps(compose_config(base))
+    before = _stamps(folder)
+    cfg = compose_config([*base, "map.hd_projection=2"])
+    assert hd_variant(cfg) == ".hd_pairs-all.hd_projection-2"
+    assert hd_variant(cfg, ("encoder",)) == ".hd_pairs-all"
+    maps, data, same = trained_maps(cfg)
+    assert same == folder
+    after = _stamps(folder)
+    assert set(after) - set(before) == {"hd_gwr.hd_pairs-all.hd_projection-2.safetensors"}
+    assert all(after[k] == v for k, v in before.items())  # the HD cells' data is shared
+    hd = maps["hd_gwr"]
+    assert hd.projection.shape == (6, 2) and hd.weights.shape[-1] == 2
+    assert torch.equal(maps["pc_gwr"].gwr.weights, plain_maps["pc_gwr"].gwr.weights)
+    assert hd(data["hd_cells"]).shape == (len(data["hd_cells"]),)
+    for bad, match in (
+        (["map.hd_projection=2", "map.hd_frames=forward"], "needs the turning frames"),
+        (["map.hd_projection=-1"], "must be >= 0"),
+        (["map.hd_projection=7"], "exceeds the 6 HD cells"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            trained_maps(compose_config([*base, *bad]))

@@ -142,7 +142,7 @@ def test_cache_key_leaves_out_options_at_their_neutral_value() -> None:
 def test_hd_only_options_change_the_encoder_key_but_not_the_agent_folder() -> None:
     """``encoder.hd_pairs`` retrains the HD network (new encoder and map caches) but the agent,
     which reads only the place cells and the PC-GWR, keeps its checkpoints."""
-    from navhrl.stages.common import cache_key
+    from navhrl.stages.common import HD_ONLY, cache_key
     from navhrl.stages.navigate import agent_folder
 
     groups = ("world", "camera", "explore", "encoder")
@@ -153,3 +153,10 @@ def test_hd_only_options_change_the_encoder_key_but_not_the_agent_folder() -> No
         assert agent_folder(default) == agent_folder(other)
         fewer = _compose(f"agent={agent}", "encoder.hd_cells=40")  # an older HD option: kept
         assert agent_folder(fewer) != agent_folder(default)
+        projected = _compose(f"agent={agent}", "map.hd_projection=2")
+        assert agent_folder(projected) == agent_folder(default)
+        maps = (*groups, "map")
+        assert cache_key(projected, *maps, ignore=HD_ONLY) == cache_key(
+            default, *maps, ignore=HD_ONLY
+        )
+        assert cache_key(projected, *maps) != cache_key(default, *maps)

@@ -143,3 +143,66 @@ def test_hd_gwr_constants_override_only_the_hd_map() -> None:
     }
     with pytest.raises(ValueError, match="unknown GWR constants"):
         gwr_constants(bad)
+
+
+def _turns_and_runs(seed: int = 0):
+    """Frames of alternating turns (the heading jumps, the position stays) and runs (the
+    position walks, the heading stays), with a noise latent that changes in both, mixed into
+    8-D. Returns x, segment ids, the turning flags and the latents [cos, sin, p1, p2, n1, n2]."""
+    gen = torch.Generator().manual_seed(seed)
+    rows, segs, turning = [], [], []
+    theta, pos = 0.0, torch.zeros(2)
+    for seg in range(120):
+        turn = seg % 2 == 0
+        for _ in range(int(torch.randint(5, 15, (1,), generator=gen))):
+            if turn:
+                theta += float(torch.rand(1, generator=gen)) * 2.0
+            else:
+                pos = pos + 0.3 * torch.randn(2, generator=gen)
+            noise = 0.3 * torch.randn(2, generator=gen)
+            rows.append(torch.cat([torch.tensor([math.cos(theta), math.sin(theta)]), pos, noise]))
+            segs.append(seg)
+            turning.append(turn)
+    latents = torch.stack(rows).double()
+    x = latents @ torch.randn(6, 8, generator=gen, dtype=torch.float64)
+    x = x + 1e-3 * torch.randn(x.shape, generator=gen, dtype=torch.float64)
+    return x, torch.tensor(segs), torch.tensor(turning), latents
+
+
+def test_turn_vs_run_directions_recover_the_heading_subspace() -> None:
+    from navhrl.modules.topological_map import consecutive_changes, turn_vs_run_directions
+
+    x, seg, turning, latents = _turns_and_runs()
+    w, ratios = turn_vs_run_directions(
+        consecutive_changes(x, seg, turning), consecutive_changes(x, seg, ~turning)
+    )
+    assert w.shape == (8, 8) and torch.all(ratios[:-1] >= ratios[1:])
+    proj = x @ w[:, :2]
+    # the top two directions are a linear function of (cos, sin) of the heading alone
+    heading = torch.cat([latents[:, :2], torch.ones(len(x), 1, dtype=x.dtype)], 1)
+    fit = heading @ torch.linalg.lstsq(heading, proj).solution
+    r2 = 1 - (proj - fit).pow(2).sum(0) / (proj - proj.mean(0)).pow(2).sum(0)
+    assert torch.all(r2 > 0.999), r2
+    # consecutive frames of one segment only: no change across the segment boundaries
+    assert len(consecutive_changes(x, seg, turning)) == int(turning.sum()) - 60
+    with pytest.raises(ValueError, match="one segment id and keep flag per frame"):
+        consecutive_changes(x, seg[:-1], turning)
+
+
+def test_projected_map_round_trips_and_old_maps_load(tmp_path) -> None:
+    cells, _ = _ring_cells()
+    first_two = torch.eye(20)[:, :2]
+    m = TopologicalMap.fit_to_size(cells, 8, "unit", projection_of=lambda z: first_two)
+    z = m.transform(cells)
+    assert z.shape == (len(cells), 2) and m.weights.shape == (8, 2)
+    torch.testing.assert_close(z.norm(dim=-1), torch.ones(len(cells)))
+    path = save_module(m, tmp_path / "map.safetensors", {"kind": "hd_gwr"})
+    fresh = load_module(TopologicalMap(), path, expect={"kind": "hd_gwr"})
+    assert torch.equal(fresh(cells), m(cells))
+    plain = TopologicalMap.fit_to_size(cells, 6, "unit", max_epochs=2)
+    state = {k: v for k, v in plain.state_dict().items() if "proj" not in k}  # saved before
+    old = TopologicalMap()
+    old.load_state_dict(state)
+    assert old.projection.numel() == 0 and torch.equal(old(cells), plain(cells))
+    with pytest.raises(ValueError, match=r"projection must be \[20, k >= 1\], got \(3, 2\)"):
+        TopologicalMap.fit_to_size(cells, 6, projection_of=lambda z: torch.zeros(3, 2))

@@ -14,6 +14,12 @@ hd_frames: all             # HD-GWR training frames: all (turning + forward, as 
                            # 23.1 / 18.0 -> 14.7 / 14.9 deg, paper 13.6 / 15.9 -> 13.4 / 15.7 deg;
                            # held-out grid (paper, seeds 0/1/2): 14.7 / 15.1 / no 36-node map in
                            # 40 fits -> 13.9 / 14.9 / 14.8 deg (more samples: the search is robust)
+hd_projection: 0           # HD-GWR input: 0 = the normalised HD cells; k > 0 = their k directions
+                           # that change most within a turn on the spot relative to within a
+                           # straight run (unsupervised: the exploration's phases, no pose),
+                           # standardised and scaled to unit length again. With 2: a ring of 36
+                           # nodes (as the paper's Figure 7b), median error 9.3 -> 6.5 deg
+                           # (docs/navigation.md "Session 11"); needs hd_frames=all
 # GWR constants (Marsland et al. 2002; Section 3.3). a_T is chosen by the size search.
 gwr:
   h_T: 0.1                 # firing threshold: insert only at well-trained (habituated) winners

@@ -134,7 +134,7 @@ def _trained_encoders(
         dim = int(cfg.encoder[dim_key])
         net = make_encoder(cfg.encoder, dim, image_shape, slowness_pairs(cfg, name))
         net = net.to(cfg.device)
-        variant = hd_variant(cfg) if name == "hd_cells" else ""
+        variant = hd_variant(cfg, ("encoder",)) if name == "hd_cells" else ""
         path = folder / f"{name}{variant}.safetensors"
         meta = {"kind": name, "output_dim": dim, "image_shape": list(image_shape)}
         if path.is_file():

@@ -42,6 +42,7 @@ NEUTRAL = {
     ("camera", "wall_landmarks"): 0.0,
     ("encoder", "place_sequences"): "segment",
     ("encoder", "hd_pairs"): "consecutive",
+    ("map", "hd_projection"): 0,
     ("agent", "neighbour_subgoals"): False,
     ("agent", "no_return"): False,
     ("agent", "no_hub_subgoals"): False,
@@ -56,7 +57,7 @@ NEUTRAL = {
 #: which reads only the place cells and the PC-GWR, so changing them retrains nothing else;
 #: the HD artefacts carry them in their file names instead (``hd_variant``). The HD options
 #: older than this list stay in the keys, so the caches made before it keep their folders.
-HD_ONLY = frozenset({("encoder", "hd_pairs")})
+HD_ONLY = frozenset({("encoder", "hd_pairs"), ("map", "hd_projection")})
 _ABSENT = object()
 
 
@@ -77,11 +78,14 @@ def cache_key(cfg: DictConfig, *groups: str, ignore: frozenset = frozenset()) ->
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
-def hd_variant(cfg: DictConfig) -> str:
-    """File-name suffix of the artefacts the ``HD_ONLY`` options shape (HD network, HD-GWR and
-    its data): ``""`` at their neutral values, else e.g. ``".hd_pairs-all"``."""
+def hd_variant(cfg: DictConfig, groups: tuple[str, ...] = ("encoder", "map")) -> str:
+    """File-name suffix of the artefacts the ``HD_ONLY`` options of ``groups`` shape (HD network
+    and HD-GWR data: ``encoder``; HD-GWR: both): ``""`` at their neutral values, else e.g.
+    ``".hd_pairs-all"``."""
     parts = []
     for group, key in sorted(HD_ONLY):
+        if group not in groups:
+            continue
         value = cfg[group][key]
         if NEUTRAL.get((group, key), _ABSENT) != value:
             parts.append(f".{key}-{value}")

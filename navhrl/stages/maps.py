@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ from navhrl.map_analysis import (
     region_contact,
 )
 from navhrl.modules import TopologicalMap
+from navhrl.modules.topological_map import consecutive_changes, turn_vs_run_directions
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import (
     HD_ONLY,
@@ -64,7 +66,7 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
     if cfg.map.hd_frames not in HD_FRAMES:
         raise ValueError(f"map.hd_frames must be one of {HD_FRAMES}, got {cfg.map.hd_frames!r}")
     pc_path = folder / "map_data.safetensors"
-    hd_path = folder / f"map_data{hd_variant(cfg)}.safetensors"
+    hd_path = folder / f"map_data{hd_variant(cfg, ('encoder',))}.safetensors"
     pc = load_file(str(pc_path)) if pc_path.is_file() else {}
     hd = load_file(str(hd_path)) if hd_path.is_file() else {}
     data = {k: pc[k] for k in PC_DATA if k in pc} | {k: hd[k] for k in HD_DATA if k in hd}
@@ -116,11 +118,53 @@ def trained_maps(
     return maps, data, folder
 
 
+def segment_ids(split, step: int, phase: int) -> torch.Tensor:
+    """``[N, 3]`` (robot, segment, phase) of every ``step``-th frame of one exploration split."""
+    robot, seg = split["robot"][::step].reshape(-1), split["segment"][::step].reshape(-1)
+    return torch.stack([robot, seg, torch.full_like(seg, phase)], -1)
+
+
+def hd_projection(cfg: DictConfig, n_frames: int) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``map.hd_projection`` > 0: the HD-GWR's input projection, fitted on its (normalised)
+    training frames: the ``k`` directions that change most within a turn on the spot relative
+    to within a straight run (:func:`turn_vs_run_directions`, consecutive frames of one turn /
+    run). Needs ``map.hd_frames=all`` (the turning frames)."""
+    dims = int(cfg.map.hd_projection)
+    if cfg.map.hd_frames != "all":
+        raise ValueError(
+            f"map.hd_projection={dims} needs the turning frames: map.hd_frames=all, "
+            f"got {cfg.map.hd_frames!r}"
+        )
+    splits, _, _ = exploration_dataset(cfg)
+    step = int(cfg.map.subsample)
+    segment = torch.cat(
+        [segment_ids(splits[k], step, phase) for phase, k in enumerate(("turning", "forward"))]
+    )
+    if len(segment) != n_frames:
+        raise ValueError(f"{len(segment)} segment ids for {n_frames} HD-GWR frames: stale cache?")
+    turning = segment[:, 2] == 0
+
+    def directions(z: torch.Tensor) -> torch.Tensor:
+        turn = consecutive_changes(z, segment, turning)
+        run = consecutive_changes(z, segment, ~turning)
+        w, ratios = turn_vs_run_directions(turn, run)
+        if dims > len(ratios):
+            raise ValueError(f"map.hd_projection={dims} exceeds the {len(ratios)} HD cells")
+        log.info("HD-GWR projection: turn / run change ratios %s", ratios[:dims].tolist())
+        return w[:, :dims]
+
+    return directions
+
+
 def _trained_maps(
     cfg: DictConfig, nets: dict, folder: Path
 ) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor]]:
     data = _map_data(cfg, nets, folder)
     pc_kwargs, hd_kwargs = gwr_constants(cfg)
+    if int(cfg.map.hd_projection) < 0:
+        raise ValueError(f"map.hd_projection must be >= 0 (0: none), got {cfg.map.hd_projection}")
+    if int(cfg.map.hd_projection):
+        hd_kwargs = {**hd_kwargs, "projection_of": hd_projection(cfg, len(data["hd_cells"]))}
     maps = {}
     for name, cells, size, gwr_kwargs in (
         ("pc_gwr", data["pc_cells"], int(cfg.map.nodes), pc_kwargs),
