@@ -54,6 +54,7 @@ def test_hd_pairs_variants_share_the_place_cell_artefacts(tmp_path) -> None:
 
 def test_hd_projection_refits_only_the_hd_gwr(tmp_path) -> None:
     base = ["debug=smoke", f"paths.cache_dir={tmp_path}", "encoder.baseline=false"]
+    base.append("encoder.hd_pairs=all")  # the paper's default (laptop: consecutive)
     plain_maps, _, folder = trained_maps(compose_config(base))
     before = _stamps(folder)
     cfg = compose_config([*base, "map.hd_projection=2"])

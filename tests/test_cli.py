@@ -148,7 +148,7 @@ def test_hd_only_options_change_the_encoder_key_but_not_the_agent_folder() -> No
     groups = ("world", "camera", "explore", "encoder")
     for agent in ("hrl", "ddqn"):
         default = _compose(f"agent={agent}")
-        other = _compose(f"agent={agent}", "encoder.hd_pairs=consecutive")
+        other = _compose(f"agent={agent}", "encoder.hd_pairs=all")  # laptop: consecutive
         assert cache_key(default, *groups) != cache_key(other, *groups)
         assert agent_folder(default) == agent_folder(other)
         fewer = _compose(f"agent={agent}", "encoder.hd_cells=40")  # an older HD option: kept

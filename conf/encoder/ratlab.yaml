@@ -25,7 +25,8 @@ hd_pairs: all              # frame pairs the HD network's slowness compares: con
                            # (up to the drift) and the position is not, so "all" asks for
                            # invariance to the position along the whole run, not just from one
                            # frame to the next: HD-GWR median error 15.9 -> 9.3 deg (issue 4,
-                           # docs/navigation.md "Session 11"). Place cells: consecutive.
+                           # docs/navigation.md "Session 11"). Place cells: consecutive. Needs
+                           # many runs: experiment=laptop (135 runs) sets consecutive.
 seed: 0                    # training noise and ICA initialisation
 # analysis grid for firing maps (Figure 5) and entropies (Eq. 8)
 analysis:

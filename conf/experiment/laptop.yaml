@@ -7,6 +7,8 @@ explore:
   forward_frames: 2500        # paper: 10000
   random_walk_frames: 1500    # paper-like baseline of Figure 6a (8000 at paper scale)
 encoder:
+  hd_pairs: consecutive       # all frame pairs of a run (paper scale) overfit 2500 forward frames
+                              # (135 runs): HD-GWR 26.1 deg against 19.4 with consecutive frames
   analysis:
     spacing: 3.0              # firing-map grid step (paper scale: 2.0)
     headings: 18              # 20 deg steps (paper scale: 36)
