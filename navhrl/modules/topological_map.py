@@ -125,8 +125,8 @@ class TopologicalMap(nn.Module):
         out = cls(normalise, cells.shape[-1], **gwr_kwargs)
         out.mean = cells.mean(0)
         out.std = cells.std(0).clamp(min=1e-12)
+        z = out.transform(cells)
         if projection_of is not None:
-            z = out.transform(cells)
             w = projection_of(z)
             if w.ndim != 2 or w.shape[0] != cells.shape[-1] or w.shape[1] < 1:
                 raise ValueError(
@@ -135,7 +135,8 @@ class TopologicalMap(nn.Module):
             out.projection = w.to(cells.dtype)
             p = z @ out.projection
             out.proj_mean, out.proj_std = p.mean(0), p.std(0).clamp(min=1e-12)
-        out.gwr = GWR.fit_to_size(out.transform(cells), n_nodes, **kwargs)
+            z = out._normalised(p, out.proj_mean, out.proj_std)  # = out.transform(cells)
+        out.gwr = GWR.fit_to_size(z, n_nodes, **kwargs)
         return out
 
     @property

@@ -135,16 +135,16 @@ def hd_projection(cfg: DictConfig, n_frames: int) -> Callable[[torch.Tensor], to
             f"map.hd_projection={dims} needs the turning frames: map.hd_frames=all, "
             f"got {cfg.map.hd_frames!r}"
         )
-    splits, _, _ = exploration_dataset(cfg)
-    step = int(cfg.map.subsample)
-    segment = torch.cat(
-        [segment_ids(splits[k], step, phase) for phase, k in enumerate(("turning", "forward"))]
-    )
-    if len(segment) != n_frames:
-        raise ValueError(f"{len(segment)} segment ids for {n_frames} HD-GWR frames: stale cache?")
-    turning = segment[:, 2] == 0
 
-    def directions(z: torch.Tensor) -> torch.Tensor:
+    def directions(z: torch.Tensor) -> torch.Tensor:  # called only when the HD-GWR is fitted
+        splits, _, _ = exploration_dataset(cfg)
+        step = int(cfg.map.subsample)
+        phases = enumerate(("turning", "forward"))
+        segment = torch.cat([segment_ids(splits[k], step, phase) for phase, k in phases])
+        if len(segment) != n_frames:
+            msg = f"{len(segment)} segment ids for {n_frames} HD-GWR frames: stale cache?"
+            raise ValueError(msg)
+        turning = segment[:, 2] == 0
         turn = consecutive_changes(z, segment, turning)
         run = consecutive_changes(z, segment, ~turning)
         w, ratios = turn_vs_run_directions(turn, run)
