@@ -8,12 +8,14 @@ walk yields ``random_walk`` frames for the baseline of Figure 6a. Each split is 
 SFA must not take time differences across segments). Frames are ordered robot by robot, in time.
 
 Datasets are written as memory-mapped TensorDicts, atomically (to a temporary folder that is
-renamed when complete), and load without re-rendering.
+renamed when complete) with a manifest of every file's size and digest, and load without
+re-rendering, verified and copy-on-write.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import shutil
@@ -28,8 +30,18 @@ from tqdm.auto import tqdm
 
 from navhrl.envs.motion import PHASES, PhaseSeparatedWalk, RatWalk
 from navhrl.envs.renderer import PanoramaRenderer
+from navhrl.io import (
+    MANIFEST,
+    DamagedFileError,
+    read_json,
+    read_memmap_tensordict,
+    verify_manifest,
+    write_manifest,
+)
 
 __all__ = ["ExplorationSpec", "collect_exploration", "save_dataset", "load_dataset"]
+
+log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 2  # bump whenever the same config would produce different frames
 
@@ -172,8 +184,9 @@ def collect_exploration(
 def save_dataset(splits: dict[str, TensorDict], root: str | Path, meta: dict[str, Any]) -> Path:
     """Write the splits as memory-mapped TensorDicts under ``root``, atomically.
 
-    Everything goes to a temporary sibling folder first, which is renamed to ``root`` only when
-    complete: an interrupted write never leaves a half dataset that looks whole.
+    Everything goes to a temporary sibling folder first, with a ``manifest.json`` of every
+    file's size and digest, and is renamed to ``root`` only when complete: an interrupted write
+    never leaves a half dataset that looks whole.
     """
     root = Path(root)
     root.parent.mkdir(parents=True, exist_ok=True)
@@ -182,6 +195,7 @@ def save_dataset(splits: dict[str, TensorDict], root: str | Path, meta: dict[str
         for name, td in splits.items():
             td.memmap(prefix=tmp / name, copy_existing=True)  # the caller keeps its copy
         counts = {name: int(td.shape[0]) for name, td in splits.items()}
+        write_manifest(tmp)  # the frames; dataset.json's counts are checked against them
         info = {"format_version": FORMAT_VERSION, "counts": counts, **meta}
         (tmp / "dataset.json").write_text(json.dumps(info, indent=2, default=str))
         if root.exists():
@@ -193,22 +207,40 @@ def save_dataset(splits: dict[str, TensorDict], root: str | Path, meta: dict[str
     return root
 
 
+def _advice(root: Path) -> str:
+    return f"delete {root} to render the exploration again, or restore it from a copy"
+
+
 def load_dataset(root: str | Path) -> tuple[dict[str, TensorDict], dict[str, Any]]:
-    """Load a dataset written by :func:`save_dataset` (memory-mapped, nothing re-rendered)."""
+    """Load a dataset written by :func:`save_dataset` (memory-mapped copy-on-write: the files
+    are never written to; nothing re-rendered).
+
+    Every file is checked against the size and digest in ``manifest.json`` before use (datasets
+    written before the manifest existed: each memmap's size against its shape). A damaged file
+    raises :class:`~navhrl.io.DamagedFileError` naming it."""
     root = Path(root)
     info_file = root / "dataset.json"
     if not info_file.is_file():
         raise FileNotFoundError(f"no exploration dataset at {root} (missing {info_file.name})")
-    try:
-        info = json.loads(info_file.read_text())
-        if info.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"format_version {info.get('format_version')} != {FORMAT_VERSION}")
-        splits = {}
-        for name, count in info["counts"].items():
-            td = TensorDict.load_memmap(root / name)
-            if td.shape[0] != count:
-                raise ValueError(f"split {name!r} has {td.shape[0]} frames, expected {count}")
-            splits[name] = td
-    except (ValueError, KeyError, OSError, RuntimeError, json.JSONDecodeError) as err:
-        raise ValueError(f"exploration dataset at {root} is corrupt or incomplete: {err}") from err
+    advice = _advice(root)
+    info = read_json(info_file, advice)
+    if not isinstance(info, dict) or not isinstance(info.get("counts"), dict):
+        raise DamagedFileError(info_file, "is corrupt: it has no 'counts' table", advice)
+    if info.get("format_version") != FORMAT_VERSION:
+        problem = f"has format_version {info.get('format_version')}, expected {FORMAT_VERSION}"
+        raise DamagedFileError(info_file, problem, advice)
+    if (root / MANIFEST).is_file():
+        verify_manifest(root, advice)
+    else:
+        log.warning("%s has no %s (an older dataset): file sizes checked only", root, MANIFEST)
+    splits = {}
+    for name, count in info["counts"].items():
+        td = read_memmap_tensordict(root / name, advice)
+        if td.shape[0] != count:
+            problem = (
+                f"is corrupt or incomplete: split {name!r} has {td.shape[0]} frames, expected "
+                f"{count} (dataset.json)"
+            )
+            raise DamagedFileError(root / name / "meta.json", problem, advice)
+        splits[name] = td
     return splits, info

@@ -28,9 +28,7 @@ counters, the in-flight episodes and options, the env state and the random gener
 
 from __future__ import annotations
 
-import json
 import logging
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -74,12 +72,11 @@ def _ratio(a: int, b: int) -> float:
 
 
 def latest_checkpoint(folder: str | Path) -> Path | None:
-    """The newest complete checkpoint under ``folder`` (``latest.json``), or ``None``."""
-    pointer = Path(folder) / "latest.json"
-    if not pointer.is_file():
-        return None
-    path = Path(folder) / json.loads(pointer.read_text())["dir"]
-    return path if (path / "state.safetensors").is_file() else None
+    """The newest intact checkpoint under ``folder`` (``latest.json``, verified; else the newest
+    intact earlier one, logged), or ``None``: :func:`navhrl.checkpoints.latest_checkpoint`."""
+    from navhrl.checkpoints import latest_checkpoint as newest_intact
+
+    return newest_intact(folder)
 
 
 def _learner(
@@ -1019,35 +1016,31 @@ class NavigationTrainer:
         self._global_rng_seeded = bool(state["global_rng_seeded"])
 
     def save(self, folder: str | Path, keep: int = 2) -> Path:
-        """Write a checkpoint ``folder/ep-<episodes>/`` (state + replay memories), then point
-        ``folder/latest.json`` at it; older checkpoints beyond ``keep`` are removed."""
+        """Write a checkpoint ``folder/ep-<episodes>/`` (state + replay memories, each file's
+        size and digest in its manifest), then point ``folder/latest.json`` at it; older
+        checkpoints beyond ``keep`` are removed (:func:`navhrl.checkpoints.write_checkpoint`)."""
+        from navhrl.checkpoints import STATE, write_checkpoint
+
         start = time.perf_counter()
-        folder = Path(folder)
-        name = f"ep-{self.episodes:07d}"
-        path = folder / name
-        if path.exists():
-            shutil.rmtree(path)
-        path.mkdir(parents=True)
-        self.low.save_buffer(path / "buffer_low")
-        if self.hierarchical:
-            self.high.save_buffer(path / "buffer_high")
-        save_tree(path / "state.safetensors", self.state_dict())
-        pointer = folder / "latest.json"
-        tmp = folder / ".latest.json.tmp"
-        tmp.write_text(json.dumps({"dir": name, "episodes": self.episodes}))
-        tmp.replace(pointer)
-        old = sorted(p for p in folder.glob("ep-*") if p.is_dir() and p.name != name)
-        for p in old[: max(0, len(old) - (keep - 1))]:
-            shutil.rmtree(p, ignore_errors=True)
+
+        def write(path: Path) -> None:
+            self.low.save_buffer(path / "buffer_low.safetensors")
+            if self.hierarchical:
+                self.high.save_buffer(path / "buffer_high.safetensors")
+            save_tree(path / STATE, self.state_dict())
+
+        path = write_checkpoint(folder, self.episodes, write, keep)
         self.timings["checkpoint"] += time.perf_counter() - start
         return path
 
     def load(self, path: str | Path) -> NavigationTrainer:
-        """Restore a checkpoint folder written by :meth:`save`."""
-        path = Path(path)
-        self.load_state_dict(load_tree(path / "state.safetensors"))
-        self.low.load_buffer(path / "buffer_low")
+        """Restore a checkpoint folder written by :meth:`save`, every file verified first."""
+        from navhrl.checkpoints import STATE, verify_checkpoint
+
+        path = verify_checkpoint(path)
+        self.load_state_dict(load_tree(path / STATE))
+        self.low.load_buffer(path / "buffer_low.safetensors")
         if self.hierarchical:
-            self.high.load_buffer(path / "buffer_high")
+            self.high.load_buffer(path / "buffer_high.safetensors")
         log.info("resumed from %s (%d episodes)", path, self.episodes)
         return self

@@ -2,22 +2,21 @@
 and every non-tensor value (counters, optimiser hyper-parameters, lists) in its JSON header.
 
 ``save_tree(path, {"low": learner.state_dict(), "rng": torch.get_rng_state(), "episodes": 12})``
-writes atomically (temporary file, then rename); ``load_tree(path)`` returns the same structure
-with the same Python types (dicts with non-string keys, e.g. an optimiser's ``state``, tuples and
-``torch.Size`` included).
+writes atomically (temporary file, then rename) with a digest of the tensors and the structure;
+``load_tree(path)`` verifies it and returns the same structure with the same Python types (dicts
+with non-string keys, e.g. an optimiser's ``state``, tuples and ``torch.Size`` included).
 """
 
 from __future__ import annotations
 
 import json
-import os
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import safe_open
-from safetensors.torch import load_file, save_file
+
+from navhrl.io import DamagedFileError, load_tensors, save_tensors
 
 __all__ = ["save_tree", "load_tree", "TensorFields"]
 
@@ -86,24 +85,29 @@ def _decode(value: Any, tensors: dict[str, torch.Tensor]) -> Any:
 
 
 def save_tree(path: str | Path, tree: Any) -> Path:
-    """Write ``tree`` (nested dicts, lists, tuples of tensors and JSON values) to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write ``tree`` (nested dicts, lists, tuples of tensors and JSON values) to ``path``, with
+    the digest of its tensors and structure in the header."""
     tensors: dict[str, torch.Tensor] = {}
     skeleton = _encode(tree, tensors)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    save_file(tensors, str(tmp), metadata={_KEY: json.dumps(skeleton)})
-    os.replace(tmp, path)
-    return path
+    return save_tensors(path, tensors, {_KEY: json.dumps(skeleton)})
 
 
-def load_tree(path: str | Path) -> Any:
-    """The structure :func:`save_tree` wrote."""
+def load_tree(path: str | Path, advice: str | None = None) -> Any:
+    """The structure :func:`save_tree` wrote, verified against its digest. A missing file raises
+    ``FileNotFoundError``; a damaged one :class:`~navhrl.io.DamagedFileError` naming it (with
+    ``advice``, default: delete it)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no training checkpoint at {path}")
-    with safe_open(str(path), framework="pt") as f:
-        header = f.metadata() or {}
+    advice = advice or f"delete {path} (or restore it from a copy)"
+    tensors, header = load_tensors(path, advice)
     if _KEY not in header:
-        raise ValueError(f"{path} is not a navhrl training checkpoint")
-    return _decode(json.loads(header[_KEY]), load_file(str(path)))
+        raise DamagedFileError(
+            path, "is not a navhrl training checkpoint (no structure in its header)", advice
+        )
+    try:
+        return _decode(json.loads(header[_KEY]), tensors)
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise DamagedFileError(
+            path, f"is corrupt: its structure is malformed ({err!r})", advice
+        ) from err

@@ -1,0 +1,91 @@
+"""Cached datasets are verified before use: a truncated or altered memmap is rejected with the
+file named, and never grown back with zeros (issue 21)."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from navhrl.collectors.exploration import load_dataset, save_dataset
+from navhrl.io import MANIFEST, DamagedFileError, read_memmap_tensordict
+
+FRAMES = 12
+
+
+def _splits() -> dict[str, TensorDict]:
+    g = torch.Generator().manual_seed(0)
+    split = TensorDict(
+        pixels=torch.randint(0, 256, (FRAMES, 4, 8, 3), dtype=torch.uint8, generator=g),
+        pose=torch.rand(FRAMES, 3, generator=g),
+        segment=torch.arange(FRAMES) // 4,
+        batch_size=[FRAMES],
+    )
+    return {"turning": split, "forward": split.clone()}
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    splits = _splits()
+    return save_dataset(splits, tmp_path / "two_boxes-abc", {}), splits
+
+
+def test_intact_dataset_loads_the_same_frames_and_is_never_written(dataset) -> None:
+    root, splits = dataset
+    pixels = root / "turning" / "pixels.memmap"
+    before = pixels.read_bytes()
+    loaded, info = load_dataset(root)
+    assert info["counts"] == {"turning": FRAMES, "forward": FRAMES}
+    assert torch.equal(loaded["turning"]["pixels"], splits["turning"]["pixels"])
+    assert torch.equal(loaded["forward"]["segment"], splits["forward"]["segment"])
+    loaded["turning"]["pixels"][:] = 0  # copy-on-write: the cache keeps its frames
+    assert pixels.read_bytes() == before
+
+
+@pytest.mark.parametrize("manifest", [True, False], ids=["manifest", "older-dataset"])
+def test_truncated_memmap_is_rejected_with_the_file_named(dataset, manifest) -> None:
+    root, _ = dataset
+    if not manifest:
+        (root / MANIFEST).unlink()
+    pixels = root / "turning" / "pixels.memmap"
+    full = pixels.stat().st_size
+    assert full == FRAMES * 4 * 8 * 3
+    os.truncate(pixels, full // 2)
+    with pytest.raises(DamagedFileError, match=rf"turning/pixels\.memmap has {full // 2} bytes"):
+        load_dataset(root)
+    assert pixels.stat().st_size == full // 2  # not zero-filled back to full size
+    with pytest.raises(DamagedFileError, match="delete .*two_boxes-abc to render"):
+        load_dataset(root)
+
+
+def test_altered_memmap_of_the_same_size_is_rejected(dataset) -> None:
+    root, _ = dataset
+    pose = root / "forward" / "pose.memmap"
+    data = bytearray(pose.read_bytes())
+    data[5] ^= 0xFF
+    pose.write_bytes(bytes(data))
+    with pytest.raises(DamagedFileError, match=r"forward/pose\.memmap is corrupt: its content"):
+        load_dataset(root)
+
+
+def test_garbage_descriptions_are_named(dataset) -> None:
+    root, _ = dataset
+    (root / "dataset.json").write_text("{garbage")
+    with pytest.raises(DamagedFileError, match=r"dataset\.json is corrupt, not valid JSON"):
+        load_dataset(root)
+
+
+def test_memmap_reader_checks_sizes_of_nested_keys(tmp_path) -> None:
+    td = TensorDict(
+        obs=torch.zeros(5, 2),
+        next=TensorDict(obs=torch.ones(5, 2), batch_size=[5]),
+        batch_size=[5],
+    )
+    td.memmap(prefix=tmp_path / "m")
+    back = read_memmap_tensordict(tmp_path / "m", "advice")
+    assert torch.equal(back["next", "obs"], torch.ones(5, 2)) and back.batch_size == (5,)
+    (tmp_path / "m" / "next" / "obs.memmap").write_bytes(b"")
+    with pytest.raises(DamagedFileError, match=r"next/obs\.memmap has 0 bytes, expected 40"):
+        read_memmap_tensordict(tmp_path / "m", "advice")
