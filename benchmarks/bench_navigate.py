@@ -14,10 +14,11 @@ run (Figure 9) is given for mean episode lengths of 427 (Table 2's HRL) and 1000
 
 It uses the cached networks of the default config, or of the config the Hydra ``overrides`` give
 (e.g. ``experiment=paper``; ``navhrl stage=maps`` trains them; the first call trains them if
-missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks. The row
-``agent=hrl_units`` is the agent that reaches the target at paper scale, with its own schedule
-(with ``experiment=paper``: 64 robots, the 8-step action repeat, one L_DQN update of 256 per 8
-stored decisions and hindsight relabels); ``samples/step`` is measured (L_DQN samples per env step).
+missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks. Every row runs
+the default recipe (``agent=hrl``: 64 robots, the 8-step action repeat, hindsight relabels) with
+the schedule it names; the row ``agent=hrl`` keeps the config's own schedule (with
+``experiment=paper``: one L_DQN update of 256 per 8 stored decisions); ``samples/step`` is
+measured (L_DQN samples per env step).
 """
 
 from __future__ import annotations
@@ -27,19 +28,20 @@ import time
 
 import torch
 from torch.nn import functional as F
-from torchrl.envs import Compose, TransformedEnv
 
 from benchmarks.common import median_seconds, report
 from navhrl.cli import compose_config
-from navhrl.collectors.navigation import NavigationTrainer
-from navhrl.envs.navigation_env import NavigationEnv
-from navhrl.envs.pose_cache import CachedNavigationEnv
 from navhrl.modules.qnets import H_DQN, L_DQN
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import make_renderer
 from navhrl.stages.maps import trained_maps
-from navhrl.stages.navigate import PAPER_EPISODES, agent_config, pose_cache
-from navhrl.transforms import EncoderTransform, MapTransform
+from navhrl.stages.navigate import (
+    PAPER_EPISODES,
+    agent_config,
+    env_factory,
+    make_trainer,
+    pose_cache,
+)
 
 
 def latency_rows(net, gwr, renderer, n_cells: int, repeats: int) -> list[dict]:
@@ -73,7 +75,7 @@ def latency_rows(net, gwr, renderer, n_cells: int, repeats: int) -> list[dict]:
 
 
 def throughput_row(name: str, agent, make_env, setup: dict, steps: int, learn: bool) -> dict:
-    trainer = NavigationTrainer(agent, make_env, setup["n_cells"], setup["n_nodes"])
+    trainer = make_trainer(agent, {**setup, "make_env": make_env})
     if not learn:
         trainer.low.learn = lambda: 0
         if trainer.high is not None:
@@ -126,26 +128,15 @@ def main() -> None:
     renderer = make_renderer(cfg)
     n_cells = int(data["pc_cells"].shape[-1])
     rows = latency_rows(net, gwr, renderer, n_cells, args.repeats)
-    cache = pose_cache(cfg, renderer, net, gwr, folder)
-    setup = {"n_cells": n_cells, "n_nodes": gwr.n_nodes}
-    world = renderer.world
-
-    def cached(batch, start_mode, seed):
-        return CachedNavigationEnv(
-            cache,
-            gwr.n_nodes,
-            world,
-            batch_size=batch,
-            seed=seed,
-            start_mode=start_mode,
-            renderer=renderer,
-        )
-
-    def live(batch, start_mode, seed):
-        env = NavigationEnv(
-            world, batch_size=batch, seed=seed, start_mode=start_mode, renderer=renderer
-        )
-        return TransformedEnv(env, Compose(EncoderTransform(net), MapTransform(gwr)))
+    cache = pose_cache(cfg, renderer, net, folder)
+    setup = {
+        "n_cells": n_cells,
+        "n_nodes": gwr.n_nodes,
+        "node_cells": None,
+        "cell_stats": None,
+        "edges": gwr.edges,
+    }
+    cached, live = env_factory(cfg, renderer, cache, gwr), env_factory(cfg, renderer, net, gwr)
 
     base = agent_config(cfg)
     base.eval_episodes = 1
@@ -158,11 +149,9 @@ def main() -> None:
             level.warmup = max(batch, 64)
         return a
 
-    units = agent_config(compose_config([*overrides, "agent=hrl_units"]))
-    units.eval_episodes = 1
     runs = [
         ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, args.steps // 4),
-        ("HRL, agent=hrl_units", units, cached, True, args.steps // 4),
+        ("HRL, agent=hrl", base, cached, True, args.steps // 4),
         ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, args.steps),
         ("HRL, batched, 8 samples/step", agent(64, 256, 1 / 32), cached, True, args.steps),
         (

@@ -151,17 +151,18 @@ class AgentRewardsConfig:
 
 @dataclass
 class AgentConfig:
-    """The navigation agent and its training run (Section 4.3 / 5.4, Algorithm 1)."""
+    """The navigation agent and its training run (Section 4.3 / 5.4, Algorithm 1); the defaults
+    are ``agent=hrl``'s recipe (conf/agent/hrl.yaml explains each value)."""
 
     kind: str = "hrl"
     episodes: int = 44000
-    envs: int = 1
+    envs: int = 64
     gamma: float = 0.99
     option_steps: int = 100
     phase1_episodes: int = 2000
     phase1_option_steps: int = 30
-    loss_function: str = "l2"
-    max_grad_norm: Any = None
+    loss_function: str = "smooth_l1"
+    max_grad_norm: Any = 10.0
     normalize_inputs: bool = True
     input_clip: Any = 5.0
     encoding: str = "cache"
@@ -169,22 +170,41 @@ class AgentConfig:
     smdp: bool = True
     mask_current_node: bool = True
     timeout_ends_episode: bool = True
-    hindsight: int = 0
-    explore_repeat: int = 1
-    action_repeat: int = 1
-    discount_unit: str = "step"
-    option_unit: str = "step"
-    node_change_per: str = "step"
+    hindsight: int = 1
+    action_repeat: int = 8
+    discount_unit: str = "decision"
+    option_unit: str = "decision"
+    node_change_per: str = "option"
     target_subgoal: bool = True
-    neighbour_subgoals: bool = False
-    no_return: bool = False
-    no_hub_subgoals: bool = False
     target_entry: bool = True
-    high: LevelConfig = field(default_factory=LevelConfig)
-    low: LevelConfig = field(default_factory=LevelConfig)
+    neighbour_subgoals: bool = True
+    no_return: bool = True
+    high: LevelConfig = field(
+        default_factory=lambda: LevelConfig(
+            hidden=[64, 64],
+            lr=5e-4,
+            buffer_size=3000,
+            batch_size=128,
+            updates_per_transition=0.25,
+            target_update=25,
+            eps_anneal_episodes=42000,
+        )
+    )
+    low: LevelConfig = field(
+        default_factory=lambda: LevelConfig(
+            hidden=[128, 128],
+            lr=1e-4,
+            buffer_size=8000,
+            batch_size=256,
+            updates_per_transition=0.125,
+            target_update=1000,
+            eps_anneal_episodes=44000,
+        )
+    )
     rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)
     eval_every: int = 500
-    eval_episodes: int = 8
+    eval_episodes: int = 64
+    final_eval_episodes: int = 256
     checkpoint_every: int = 500
     resume: bool = True
     convergence_tol: float = 0.1

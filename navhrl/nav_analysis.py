@@ -13,7 +13,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["convergence_episode", "table1_markdown", "table1_columns", "table2_row"]
+import torch
+
+__all__ = [
+    "convergence_episode",
+    "node_mean_cells",
+    "table1_markdown",
+    "table1_columns",
+    "table2_row",
+]
 
 
 def convergence_episode(
@@ -64,9 +72,14 @@ def table1_markdown(columns: Sequence[dict[str, Any]]) -> str:
     sep = "|---" * (len(columns) + 1) + "|"
     lines = [head, sep]
     for node in range(n):
-        picks = " | ".join(str(c["subgoals"][node] + 1) for c in columns)
+        picks = " | ".join(_node_label(c["subgoals"][node]) for c in columns)
         lines.append(f"| {node + 1} | {picks} |")
     return "\n".join(lines) + "\n"
+
+
+def _node_label(node: int) -> str:
+    """A node numbered from 1, or ``-`` for none (a node without a state to read it at)."""
+    return "-" if node < 0 else str(node + 1)
 
 
 def table2_row(
@@ -93,3 +106,21 @@ def table2_row(
         "avg_trajectory_length": sum(r["length"] for r in last) / w,
         "success_rate": sum(r["success"] for r in last) / w,
     }
+
+
+def node_mean_cells(cells: torch.Tensor, nodes: torch.Tensor, n_nodes: int) -> torch.Tensor:
+    """``[n_nodes, C]``: the mean place-cell vector of the frames ``cells [N, C]`` that each node
+    wins (``nodes [N]``, the best-matching nodes): a state the networks really see in each
+    node's region (Table 1 reads H_DQN's subgoal there). A node that wins no frame gets NaN."""
+    if cells.ndim != 2 or nodes.shape != cells.shape[:1]:
+        raise ValueError(
+            f"cells must be [N, C] and nodes [N], got {tuple(cells.shape)} and {tuple(nodes.shape)}"
+        )
+    nodes = nodes.long()
+    if len(nodes) and not 0 <= int(nodes.min()) <= int(nodes.max()) < n_nodes:
+        lo, hi = int(nodes.min()), int(nodes.max())
+        raise ValueError(f"nodes must lie in [0, {n_nodes - 1}], got [{lo}, {hi}]")
+    sums = torch.zeros(n_nodes, cells.shape[1], dtype=torch.float64)
+    sums.index_add_(0, nodes, cells.double())
+    counts = torch.bincount(nodes, minlength=n_nodes).double()[:, None]
+    return (sums / counts).float()  # 0 / 0: NaN for a node without frames

@@ -1,17 +1,21 @@
 """Small navigation worlds for the agent tests.
 
 ``coordinate_cache`` is a pose-grid cache whose "place cells" are known functions of the pose
-(normalised x and y) and whose map nodes are vertical bands of the arena: it makes the reward and
-checkpoint tests independent of SFA training. The learning test uses real encoders instead.
+(normalised x and y) and :class:`BandMap` a map whose nodes are vertical bands of the arena: they
+make the reward and checkpoint tests independent of SFA training. The learning test uses real
+encoders instead.
 """
 
 from __future__ import annotations
 
 import torch
+from torch import nn
+from torchrl.envs import TransformedEnv
 
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs import Layout, PanoramaRenderer, World
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.transforms import MapTransform
 
 CORRIDOR = Layout(
     name="corridor",
@@ -22,25 +26,41 @@ CORRIDOR = Layout(
 
 
 def coordinate_cache(world: World, spacing: float, bands: int, n_cells: int = 4) -> PoseCodeCache:
-    """Cells ``[x / X, y / Y, 0, ...]`` and nodes ``floor(bands * x / X)`` at every grid pose."""
+    """Cells ``[x / X, y / Y, 0, ...]`` at every grid pose (``bands`` is :class:`BandMap`'s;
+    interpolation keeps the cells linear in the pose)."""
     grid, (nx, ny) = PoseCodeCache.grid_positions(world, spacing)
     x0, y0, x1, y1 = world.bounds
     feat = torch.zeros(nx, ny, n_cells)
     feat[..., 0] = (grid[..., 0] - x0) / (x1 - x0)
     feat[..., 1] = (grid[..., 1] - y0) / (y1 - y0)
     cells = feat[:, :, None, :].expand(nx, ny, 8, n_cells).contiguous()
-    nodes = (feat[..., 0] * bands).long().clamp(max=bands - 1)
-    nodes = nodes[:, :, None].expand(nx, ny, 8).contiguous()
-    return PoseCodeCache((x0, y0), spacing, cells, nodes, torch.ones(nx, ny, dtype=torch.bool))
+    return PoseCodeCache((x0, y0), spacing, cells, torch.ones(nx, ny, dtype=torch.bool))
 
 
-def env_factory(cache: PoseCodeCache, n_nodes: int, world: World, **env_kw):
+class BandMap(nn.Module):
+    """A map of ``n_nodes`` vertical bands: node ``floor(n_nodes * cells[..., 0])`` (the
+    normalised x of :func:`coordinate_cache`), with ``n_nodes`` as a fitted GWR has it."""
+
+    def __init__(self, n_nodes: int) -> None:
+        super().__init__()
+        self.n_nodes = int(n_nodes)
+
+    def forward(self, cells: torch.Tensor) -> torch.Tensor:
+        # a hair below the border: x = 5 of 10 in 2 bands is band 1, as float rounding allows
+        band = torch.floor(cells[..., 0] * self.n_nodes + 1e-6).long()
+        return band.clamp(0, self.n_nodes - 1)
+
+
+def env_factory(cache: PoseCodeCache, node_map: int | nn.Module, world: World, **env_kw):
+    """``make_env(batch, start_mode, seed)``: the cached env -> ``MapTransform(node_map)`` (an
+    int: a :class:`BandMap` of that many nodes)."""
     renderer = PanoramaRenderer(world)
+    if isinstance(node_map, int):
+        node_map = BandMap(node_map)
 
-    def make_env(batch: int, start_mode: str, seed: int) -> CachedNavigationEnv:
-        return CachedNavigationEnv(
+    def make_env(batch: int, start_mode: str, seed: int) -> TransformedEnv:
+        env = CachedNavigationEnv(
             cache,
-            n_nodes,
             world,
             batch_size=batch,
             seed=seed,
@@ -48,6 +68,7 @@ def env_factory(cache: PoseCodeCache, n_nodes: int, world: World, **env_kw):
             renderer=renderer,
             **env_kw,
         )
+        return TransformedEnv(env, MapTransform(node_map, "place_cells", "pc_node"))
 
     return make_env
 

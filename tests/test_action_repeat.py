@@ -41,10 +41,10 @@ def _walk(trainer: NavigationTrainer, start, actions: list[int], subgoal: int, s
     """Place the robot at ``start``; L_DQN proposes ``actions`` in turn, H_DQN ``subgoal``."""
     env = trainer.env
     env.reset()
-    state = env.get_state()
+    state = env.base_env.get_state()
     state["pos"], state["heading"] = torch.tensor([start]), torch.zeros(1)
-    env.set_state(state)
-    obs = env.observe()
+    env.base_env.set_state(state)
+    obs = env.transform(env.base_env.observe())  # the map transform adds pc_node
     proposals = iter(actions)
     trainer.low.act = lambda td, explore: torch.tensor([next(proposals)])
     if trainer.high is not None:
@@ -196,8 +196,7 @@ def test_evaluation_discounts_by_the_discount_unit(corridor, unit) -> None:
     ("kw", "message"),
     [
         ({"action_repeat": 0}, "action_repeat must be >= 1, got 0"),
-        ({"action_repeat": 4, "hindsight": 3}, "hindsight 0 or 1, got explore_repeat=1, hind"),
-        ({"action_repeat": 4, "explore_repeat": 5}, "explore_repeat=5"),
+        ({"action_repeat": 4, "hindsight": 3}, "hindsight 0 or 1, got hindsight=3"),
         ({"discount_unit": "episode"}, "discount_unit must be 'step' or 'decision', got 'episode'"),
         ({"option_unit": "option"}, "option_unit must be 'step' or 'decision', got 'option'"),
     ],

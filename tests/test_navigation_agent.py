@@ -203,10 +203,10 @@ def _force(trainer: NavigationTrainer, action: int, subgoal: int) -> None:
 def _place(env, start: tuple[float, float]) -> TensorDict:
     """Reset the (single-robot) env, move the robot to ``start`` facing east, observe it."""
     env.reset()
-    state = env.get_state()
+    state = env.base_env.get_state()
     state["pos"], state["heading"] = torch.tensor([start]), torch.zeros(1)
-    env.set_state(state)
-    obs = env.observe()
+    env.base_env.set_state(state)
+    obs = env.transform(env.base_env.observe())  # the map transform adds pc_node
     assert torch.allclose(obs["pose"][0, :2], torch.tensor(start))
     return obs
 
@@ -481,14 +481,25 @@ def test_hindsight_relabels_the_steps_into_the_entered_node(corridor) -> None:
     assert trainer._hindsight_transitions(info).shape[0] == 0
 
 
+def _knowing_target(trainer: NavigationTrainer, node: int | None) -> NavigationTrainer:
+    """The trainer as if a training episode had reached the target in ``node`` (None: never)."""
+    if node is not None:
+        trainer.goal_visits[node] += 1
+    return trainer
+
+
 @pytest.mark.parametrize("target_node", [3, None])
 def test_the_target_nodes_option_ends_at_the_target(corridor, target_node) -> None:
+    """Once the target's node is known (3), an option towards it ends at the target, not on
+    entering the node; while it is unknown, entering the node reaches it."""
     world, cache = corridor
     cfg = small_agent("hrl", envs=1, eval_episodes=1)
     # target (8, 2) within 0.3: entering node 3 (x >= 7.5) is not reaching the target
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
     protos = cache.cells[::6, 4, 0]
-    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, target_node=target_node)
+    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, target_subgoal=True)
+    _knowing_target(trainer, target_node)
+    assert trainer.target_node == target_node
     infos = _run(trainer, (6.5, 2.0), action=0, subgoal=3, steps=5)  # east: x 7.0, 7.5, 8.0
     entering = infos[1]
     assert int(entering["next_node"][0]) == 3 and not bool(entering["at_target"][0])
@@ -507,11 +518,26 @@ def test_the_target_nodes_option_ends_at_the_target(corridor, target_node) -> No
     assert len(table) == 4 and all(g != k or k == 3 for k, g in enumerate(table))
 
 
-def test_target_node_must_be_a_node(corridor) -> None:
+def test_the_target_node_is_learned_where_training_reaches_the_target(corridor) -> None:
+    """The agent is not told where the target is: it counts the node it is in whenever a
+    training step ends its episode without a collision (the env's +2), and its
+    :attr:`target_node` is the most frequent one: node 3 for the corridor's target (8, 2)."""
     world, cache = corridor
-    make_env = env_factory(cache, 4, world, step_size=0.5)
-    with pytest.raises(ValueError, match="target_node must be in"):
-        NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, target_node=4)
+    make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
+    trainer = NavigationTrainer(
+        small_agent("hrl", envs=1, eval_episodes=1), make_env, cache.n_cells, 4,
+        target_subgoal=True,
+    )  # fmt: skip
+    trainer._obs = _place(trainer.env, (6.5, 2.0))
+    _force(trainer, 0, 1)  # east to x = 8.0: the target
+    assert trainer.target_node is None
+    for _ in range(3):
+        trainer._train_step()
+    assert trainer.goal_visits.tolist() == [0, 0, 0, 1] and trainer.target_node == 3
+    trainer.goal_visits[1] += 5  # the most frequent node wins
+    assert trainer.target_node == 1
+    flat = NavigationTrainer(small_agent("ddqn"), make_env, cache.n_cells, 4, target_subgoal=True)
+    assert flat.target_node is None and not flat.target_subgoal
 
 
 def test_hindsight_with_a_target_node_relabels_reaching_the_target(corridor) -> None:
@@ -519,7 +545,10 @@ def test_hindsight_with_a_target_node_relabels_reaching_the_target(corridor) -> 
     cfg = small_agent("hrl", envs=1, eval_episodes=1)
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
     protos = cache.cells[::6, 4, 0]
-    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, hindsight=5, target_node=3)
+    trainer = NavigationTrainer(
+        cfg, make_env, cache.n_cells, 4, protos, hindsight=5, target_subgoal=True
+    )
+    _knowing_target(trainer, 3)
     obs = _place(trainer.env, (6.5, 2.0))
     _force(trainer, 0, 1)  # east, subgoal node 1 (behind): x 7.0, 7.5 (node 3), 8.0 (target)
     out = []
@@ -542,8 +571,9 @@ def test_neighbour_subgoals_follow_the_map_edges(corridor, target_node) -> None:
     chain = torch.tensor([[0, 1], [2, 1], [2, 3]])
     trainer = NavigationTrainer(
         cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0],
-        target_node=target_node, subgoal_edges=chain,
+        target_subgoal=True, subgoal_edges=chain,
     )  # fmt: skip
+    _knowing_target(trainer, target_node)
     mask = trainer._subgoal_mask(torch.tensor([0, 1, 2, 3]))
     expected = [
         [False, True, False, False],
@@ -615,39 +645,6 @@ def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
         )
 
 
-def test_no_hub_subgoals_masks_a_node_linked_to_most_of_the_map(corridor) -> None:
-    """On the star 0-1, 0-2, 0-3 plus 2-3, node 0 (degree 3 > 4 // 2) is a hub: never a
-    subgoal where another neighbour remains (from 2 and 3), kept where it is the only one (from
-    1), and no hub at all when it is the target's node. Without the rule the mask is the plain
-    neighbour mask."""
-    world, cache = corridor
-    make_env = env_factory(cache, 4, world, step_size=0.5)
-    star = torch.tensor([[0, 1], [0, 2], [0, 3], [2, 3]])
-    nodes = torch.tensor([0, 1, 2, 3])
-    plain = NavigationTrainer(
-        small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=star
-    )._subgoal_mask(nodes)
-    trainer = NavigationTrainer(
-        small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=star, no_hub_subgoals=True
-    )
-    assert trainer.hubs.tolist() == [True, False, False, False]
-    assert trainer._subgoal_mask(nodes).tolist() == [
-        [False, True, True, True],  # from the hub: its neighbours
-        [True, False, False, False],  # the hub is node 1's only neighbour
-        [False, False, False, True],  # not the hub: 3 remains
-        [False, False, True, False],
-    ]
-    assert plain[2].tolist() == [True, False, False, True]
-    targeted = NavigationTrainer(
-        small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=star, no_hub_subgoals=True,
-        target_node=0,
-    )  # fmt: skip
-    assert not targeted.hubs.any()  # the target's node stays a subgoal
-    assert targeted._subgoal_mask(nodes)[0, 0] and targeted._subgoal_mask(nodes)[2, 0]
-    with pytest.raises(ValueError, match="no_hub_subgoals needs subgoal_edges"):
-        NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, no_hub_subgoals=True)
-
-
 def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor) -> None:
     """With ``target_entry``, an option towards the target's node (3) from node 2 ends on
     entering it (+0.2); the next one, started inside it, ends at the target. Hindsight relabels
@@ -657,8 +654,10 @@ def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor)
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
     protos = cache.cells[::6, 4, 0]
     trainer = NavigationTrainer(
-        cfg, make_env, cache.n_cells, 4, protos, target_node=3, target_entry=True, hindsight=1
-    )
+        cfg, make_env, cache.n_cells, 4, protos, target_subgoal=True, target_entry=True,
+        hindsight=1,
+    )  # fmt: skip
+    _knowing_target(trainer, 3)
     infos = _run(trainer, (6.5, 2.0), action=0, subgoal=3, steps=5)  # east: x 7.0, 7.5, 8.0
     assert len(infos) == 3
     entering, last = infos[1], infos[2]
@@ -671,7 +670,14 @@ def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor)
     assert float(her["next", "reward"][0, 0]) == pytest.approx(0.2)
     with pytest.raises(ValueError, match="target_entry works with hindsight 0 or 1, got 2"):
         NavigationTrainer(
-            cfg, make_env, cache.n_cells, 4, protos, target_node=3, target_entry=True, hindsight=2
+            cfg,
+            make_env,
+            cache.n_cells,
+            4,
+            protos,
+            target_subgoal=True,
+            target_entry=True,
+            hindsight=2,
         )
 
 

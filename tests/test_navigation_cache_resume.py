@@ -1,4 +1,5 @@
-"""The pose-grid cache agrees with the live encoder path; training checkpoints resume exactly."""
+"""The pose-grid cache agrees with the live encoder path (exactly at grid poses, closely between
+them); training checkpoints resume exactly."""
 
 from __future__ import annotations
 
@@ -35,22 +36,30 @@ def encoded_corridor():
     net = HierarchicalSFA(5, layers=SMALL).fit(list(frames))
     cells = net(frames.reshape(-1, *frames.shape[2:]))
     gwr = GWR.fit_to_size(cells, 3, max_epochs=3)
-    cache = PoseCodeCache.build(renderer, net, gwr, spacing=0.5)
+    cache = PoseCodeCache.build(renderer, net, spacing=0.5)
     return world, renderer, net, gwr, cache
 
 
-def test_cache_equals_live_transforms_at_grid_poses(encoded_corridor) -> None:
-    world, renderer, net, gwr, cache = encoded_corridor
-    kw = {"batch_size": 2, "seed": 3, "step_size": 0.5, "start_mode": "fixed", "renderer": renderer}
+def _live_and_cached(world, renderer, net, gwr, cache, **kw):
     live = TransformedEnv(
-        NavigationEnv(world, **kw),
+        NavigationEnv(world, renderer=renderer, **kw),
         Compose(
             EncoderTransform(net, "pixels", "place_cells"),
             MapTransform(gwr, "place_cells", "pc_node"),
         ),
     )
-    check_env_specs(CachedNavigationEnv(cache, gwr.n_nodes, world, **kw))
-    cached = CachedNavigationEnv(cache, gwr.n_nodes, world, **kw)
+    cached = TransformedEnv(
+        CachedNavigationEnv(cache, world, renderer=renderer, **kw),
+        MapTransform(gwr, "place_cells", "pc_node"),
+    )
+    return live, cached
+
+
+def test_cache_equals_live_transforms_at_grid_poses(encoded_corridor) -> None:
+    world, renderer, net, gwr, cache = encoded_corridor
+    kw = {"batch_size": 2, "seed": 3, "step_size": 0.5, "start_mode": "fixed"}
+    check_env_specs(_live_and_cached(world, renderer, net, gwr, cache, **kw)[1])
+    live, cached = _live_and_cached(world, renderer, net, gwr, cache, **kw)
     a, b = live.reset(), cached.reset()
     # E, N, W, S moves of one grid step keep both robots on grid poses (start (2, 2))
     moves = torch.tensor([[0, 2], [0, 0], [2, 0], [4, 6], [6, 4], [0, 2], [0, 2], [2, 6]])
@@ -68,9 +77,9 @@ def test_cache_equals_live_transforms_at_grid_poses(encoded_corridor) -> None:
     # and the cache holds exactly the network's output at its grid poses
     pos = torch.tensor([[2.0, 2.0], [7.5, 3.0], [0.5, 1.0]])
     heading = torch.tensor([0.0, 3 * math.pi / 4, 3 * math.pi / 2])
-    cells, nodes = cache.lookup(pos, heading)
+    cells = cache.lookup(pos, heading)
     direct = net(renderer.render(pos, heading))
-    assert torch.allclose(cells, direct, atol=1e-5) and torch.equal(nodes, gwr(direct))
+    assert torch.allclose(cells, direct, atol=1e-5)
 
 
 def test_trainer_runs_on_the_live_encoder_path(encoded_corridor) -> None:
@@ -96,14 +105,32 @@ def test_trainer_runs_on_the_live_encoder_path(encoded_corridor) -> None:
     assert 1 <= history[-1]["length"] <= 20
 
 
-def test_cache_lookup_nearest_pose_and_roundtrip(encoded_corridor, tmp_path) -> None:
-    _, _, _, _, cache = encoded_corridor
-    i, j, k = cache.index(torch.tensor([[2.2, 1.76], [100.0, -5.0]]), torch.tensor([0.3, -0.5]))
-    assert (i.tolist(), j.tolist(), k.tolist()) == ([4, 20], [4, 0], [0, 7])
+def test_cache_lookup_interpolates_bilinearly_and_roundtrips(encoded_corridor, tmp_path) -> None:
+    """Known answers: cells ``x``, ``y`` and ``x * y`` are bilinear, so the lookup reproduces
+    them anywhere inside the raster; ``x^2`` is off by ``(x - x0)(x0 + h - x)`` between grid
+    points ``x0`` and ``x0 + h``; outside the raster the border values hold; each heading reads
+    its own slice."""
+    world, _, _, _, cache = encoded_corridor
+    grid, (nx, ny) = PoseCodeCache.grid_positions(world, 0.5)
+    x, y = grid[..., 0].double(), grid[..., 1].double()
+    feat = torch.stack([x, y, x * y, x * x], -1)
+    cells = feat[:, :, None].expand(nx, ny, 8, 4).clone()
+    cells[:, :, 3] += 100.0  # heading 3 (135 deg) differs
+    toy = PoseCodeCache((0.0, 0.0), 0.5, cells.float(), torch.ones(nx, ny, dtype=torch.bool))
+    pos = torch.tensor([[2.2, 1.76], [7.33, 0.1], [0.05, 3.9]])
+    got = toy.lookup(pos, torch.zeros(3)).double()
+    px, py = pos[:, 0].double(), pos[:, 1].double()
+    torch.testing.assert_close(got[:, :3], torch.stack([px, py, px * py], -1), atol=1e-4, rtol=0)
+    x0 = torch.floor(px / 0.5) * 0.5
+    torch.testing.assert_close(got[:, 3], px * px + (px - x0) * (x0 + 0.5 - px), atol=1e-4, rtol=0)
+    outside = toy.lookup(torch.tensor([[100.0, -5.0]]), torch.tensor([0.3]))
+    torch.testing.assert_close(outside[0, :2], torch.tensor([10.0, 0.0]))
+    turned = toy.lookup(pos, torch.full((3,), 3 * math.pi / 4)) - toy.lookup(pos, torch.zeros(3))
+    torch.testing.assert_close(turned, torch.full((3, 4), 100.0))
     assert compass_index(torch.tensor([2 * math.pi - 0.1, math.pi / 4 + 0.2])).tolist() == [0, 1]
     loaded = PoseCodeCache.load(cache.save(tmp_path / "cache.safetensors"))
     assert loaded.origin == cache.origin and loaded.spacing == cache.spacing
-    assert torch.equal(loaded.cells, cache.cells) and torch.equal(loaded.nodes, cache.nodes)
+    assert torch.equal(loaded.cells, cache.cells) and torch.equal(loaded.free, cache.free)
 
 
 def test_training_state_tree_roundtrip(tmp_path) -> None:

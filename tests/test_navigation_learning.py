@@ -1,31 +1,38 @@
 """Learning test: on a small corridor, with place cells from SFA trained on a quick exploration
-there and a 4-node PC-GWR, both agents learn to reach the target from the fixed start. One run
-passed or failed on numerically tiny changes elsewhere (a renderer change), so the criterion
-(:func:`learned`) looks at the last 3 evaluations, not the last one, and a majority of the first
-3 informative seeds must pass (seeds whose untrained networks already walk to the target, which
-one action does here, are skipped: they cannot show learning). The same criterion fails for
-agents that never update (the control). The paper's learning rates, discount and loss; batched
-robots, fewer but larger updates and a coarse step (0.5) keep it to seconds of training."""
+there and a 4-node PC-GWR, both agents of the default recipe (``agent=hrl``'s rules, the flat
+baseline in the same units) learn to reach the target from the fixed start, judged on the
+training env's evaluations and, at the end, through the live chain (rendered panorama -> place
+cells -> PC-GWR at exact poses). One run passed or failed on numerically tiny changes elsewhere
+(a renderer change), so the criterion (:func:`learned`) looks at the last 3 evaluations, not the
+last one, and a majority of the first 3 informative seeds must pass (seeds whose untrained
+networks already walk to the target, which one action does here, are skipped: they cannot show
+learning). The same criterion fails for agents that never update (the control). Small networks
+and buffers and a coarse step (0.5) keep it to seconds of training.
+
+The off-grid test checks the pose-grid cache against the live chain with moves in all 8
+directions from random starts, on the same network."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
+from omegaconf import OmegaConf
+from torchrl.envs import Compose, TransformedEnv
 
 from navhrl.cell_analysis import encode_frames
 from navhrl.collectors.exploration import ExplorationSpec, collect_exploration
 from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.config import AgentConfig, AgentRewardsConfig, LevelConfig
 from navhrl.envs import PanoramaRenderer, World
-from navhrl.envs.pose_cache import PoseCodeCache
+from navhrl.envs.navigation_env import NavigationEnv
+from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.modules import GWR, HierarchicalSFA
-from tests.nav_worlds import CORRIDOR, env_factory
+from navhrl.nav_analysis import node_mean_cells
+from navhrl.stages.navigate import env_factory, final_evaluation, make_trainer
+from navhrl.transforms import EncoderTransform, MapTransform
+from tests.nav_worlds import CORRIDOR
 
 EPISODES = 400
-#: hindsight relabeling of the low level's steps (agent.hindsight; 0: off)
-HINDSIGHT = 1
 ENV = {"step_size": 0.5, "max_steps": 200, "target_radius": 1.5}
 #: a majority of these seeds must learn (a single seed passed or failed on numerically tiny
 #: changes elsewhere, e.g. in the renderer)
@@ -52,10 +59,31 @@ def corridor_setup():
         net = HierarchicalSFA(12, layers=LAYERS).fit(seqs)
         cells = encode_frames(net, frames["pixels"])
         gwr = GWR.fit_to_size(cells, 4, max_epochs=5)
-        cache = PoseCodeCache.build(renderer, net, gwr, spacing=0.5)
-        yield world, cache, gwr
+        cache = PoseCodeCache.build(renderer, net, spacing=0.5)
+        yield renderer, net, gwr, cache, cells
     finally:
         torch.set_num_threads(threads)
+
+
+def _setup(corridor_setup) -> dict:
+    """What the navigate stage hands the trainer (``navigation_setup``), for the corridor."""
+    renderer, net, gwr, cache, cells = corridor_setup
+    cfg = OmegaConf.create(
+        {
+            "device": "cpu",
+            "env": {**ENV, "body_radius": 0.5, "goal_reward": 2.0, "collision_reward": -1.0},
+        }
+    )
+    return {
+        "make_env": env_factory(cfg, renderer, cache, gwr),
+        "make_live_env": env_factory(cfg, renderer, net, gwr),
+        "cache": cache,
+        "n_cells": cache.n_cells,
+        "n_nodes": gwr.n_nodes,
+        "node_cells": node_mean_cells(cells, gwr(cells), gwr.n_nodes),
+        "cell_stats": (cells.mean(0), cells.std(0)),  # the exploration frames'
+        "edges": gwr.edges,
+    }
 
 
 def _agent(kind: str, seed: int, episodes: int = EPISODES, learn: bool = True) -> AgentConfig:
@@ -65,13 +93,14 @@ def _agent(kind: str, seed: int, episodes: int = EPISODES, learn: bool = True) -
         "warmup": 256,
         "target_update": 100,
     }
-    return AgentConfig(
+    return AgentConfig(  # the default recipe's rules (the schema's defaults), small sizes
         kind=kind,
         episodes=episodes,
         envs=16,
         phase1_episodes=episodes // 5 if kind == "hrl" else 0,
         phase1_option_steps=10,
         option_steps=30,
+        hindsight=1 if kind == "hrl" else 0,
         high=LevelConfig(
             hidden=[64, 64],
             lr=5e-4,
@@ -91,36 +120,18 @@ def _agent(kind: str, seed: int, episodes: int = EPISODES, learn: bool = True) -
     )
 
 
-def target_node(cache: PoseCodeCache, world: World) -> int:
-    """The target's PC-GWR node (the most frequent over the 8 headings), as the stage does."""
-    pos = torch.tensor([world.layout.target]).expand(8, 2)
-    _, nodes = cache.lookup(pos, torch.arange(8) * (math.pi / 4))
-    return int(torch.mode(nodes).values)
-
-
-def _train(setup, kind: str, seed: int, learn: bool = True) -> tuple[NavigationTrainer, list]:
-    world, cache, gwr = setup
+def _train(corridor_setup, kind: str, seed: int, learn: bool = True):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         cfg = _agent(kind, seed, learn=learn)
-        make_env = env_factory(cache, gwr.n_nodes, world, **ENV)
-        states = cache.cells[cache.free].reshape(-1, cache.n_cells)
-        trainer = NavigationTrainer(
-            cfg,
-            make_env,
-            cache.n_cells,
-            gwr.n_nodes,
-            gwr.weights,
-            (states.mean(0), states.std(0)),
-            hindsight=HINDSIGHT,
-            target_node=target_node(cache, world) if kind == "hrl" else None,
-        )
+        setup = _setup(corridor_setup)
+        trainer = make_trainer(cfg, setup)
         history = trainer.train()
     finally:
         torch.set_num_threads(threads)
     assert history[0]["episode"] == 0 and history[-1]["episode"] >= cfg.episodes
-    return trainer, history
+    return trainer, history, setup
 
 
 def informative(history: list[dict]) -> bool:
@@ -159,11 +170,17 @@ def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
     need, runs = 2, 3
     passed, tried, reports = 0, 0, []
     for seed in SEEDS:
-        trainer, history = _train(corridor_setup, kind, seed)
+        trainer, history, setup = _train(corridor_setup, kind, seed)
         if not informative(history):
             reports.append(f"seed {seed}: skipped, the untrained policy already succeeds")
             continue
         ok, why = learned(trainer, history)
+        if ok:  # and through the live chain, at exact poses, from the fixed start
+            final = final_evaluation(trainer, setup, 16, seed + 100)
+            live = final["success"]["live_fixed"]
+            ok, why = live >= 0.9, f"live fixed-start success {live:.2f}: {final['success']}"
+            if kind == "hrl":  # the target's node was learned, not given
+                assert trainer.target_node is not None and int(trainer.goal_visits.sum()) > 0
         passed, tried = passed + ok, tried + 1
         # every training episode is counted by exactly one evaluation row (the last one is at
         # the end); the flat agent's rewards are the env's only, so a target episode returns +2
@@ -176,7 +193,9 @@ def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
             assert trainer.high.updates > 0 and len(trainer.subgoal_table) == len(history)
         if ok:  # the evaluation's discounted sums: the +2 arrives on the last of T steps
             ep = trainer.last_episodes
-            won, steps = ep["success"], ep["length"][ep["success"]].double()
+            # gamma per decision (the recipe's discount_unit) or per env step
+            unit = ep["decisions"] if trainer.per_decision else ep["length"]
+            won, steps = ep["success"], unit[ep["success"]].double()
             assert bool(won.any())
             expected = 2.0 * trainer.cfg.gamma ** (steps - 1)
             torch.testing.assert_close(
@@ -195,7 +214,60 @@ def test_the_criterion_fails_for_an_agent_that_does_not_learn(corridor_setup) ->
     """The control: the same runs without a single update (networks stay at initialisation)."""
     for kind in ("ddqn", "hrl"):
         for seed in SEEDS[:1]:
-            trainer, history = _train(corridor_setup, kind, seed, learn=False)
+            trainer, history, _ = _train(corridor_setup, kind, seed, learn=False)
             assert trainer.low.updates == 0
             ok, why = learned(trainer, history)
             assert not ok, why
+
+
+def test_cache_follows_the_live_chain_off_the_grid(corridor_setup) -> None:
+    """Moves of 0.2 in all 8 directions (diagonals leave the 0.5 grid) from random starts: the
+    interpolated cells are closer to the rendered and encoded ones than the nearest grid pose's,
+    every move changes them, and the PC-GWR node agrees at most poses (the place cells of a real
+    network vary on a finer scale than the grid, so the cache is an approximation: the final
+    evaluation runs live)."""
+    renderer, net, gwr, cache, _ = corridor_setup
+    world = renderer.world
+    kw = {"batch_size": 8, "seed": 5, "step_size": 0.2, "start_mode": "random"}
+    live = TransformedEnv(
+        NavigationEnv(world, renderer=renderer, **kw),
+        Compose(EncoderTransform(net), MapTransform(gwr)),
+    )
+    cached = TransformedEnv(
+        CachedNavigationEnv(cache, world, renderer=renderer, **kw), MapTransform(gwr)
+    )
+    a = live.reset()
+    cached.base_env.set_state(live.base_env.get_state())
+    b = cached.base_env.observe()
+    gen = torch.Generator().manual_seed(0)
+    errors, nearest_errors, same_node, unchanged, n = [], [], 0, 0, 0
+    scale = float(cache.cells[cache.free].std())
+    for _ in range(25):
+        action = torch.randint(0, 8, (8,), generator=gen)
+        before = b["place_cells"].clone()
+        a = live.step(a.set("action", action))["next"]
+        b = cached.step(b.set("action", action))["next"]
+        ok = ~a["collided"].reshape(-1)
+        assert torch.equal(a["pose"], b["pose"])
+        err = (a["place_cells"] - b["place_cells"]).norm(dim=-1) / scale
+        snap = PoseCodeCache.grid_positions(world, cache.spacing)[0]  # nearest grid pose
+        ij = torch.round((a["pose"][:, :2] - torch.tensor(cache.origin)) / cache.spacing).long()
+        near = cache.lookup(snap[ij[:, 0], ij[:, 1]], a["pose"][:, 2])
+        errors.append(err[ok])
+        nearest_errors.append(((a["place_cells"] - near).norm(dim=-1) / scale)[ok])
+        same_node += int((a["pc_node"] == b["pc_node"])[ok].sum())
+        unchanged += int(((b["place_cells"] - before).abs().amax(-1) == 0)[ok].sum())
+        n += int(ok.sum())
+        if bool(a["done"].any()):
+            a = live.reset()
+            cached.base_env.set_state(live.base_env.get_state())
+            b = cached.base_env.observe()
+    err, near_err = torch.cat(errors), torch.cat(nearest_errors)
+    print(
+        f"cell error / std: interpolated {float(err.median()):.3f}, nearest grid pose "
+        f"{float(near_err.median()):.3f}; node agreement {same_node / n:.3f} of {n}"
+    )
+    assert n > 100
+    assert float(err.median()) < float(near_err.median())
+    assert same_node / n > 0.7
+    assert unchanged == 0  # every move changes the observation (a nearest-pose cache: not so)

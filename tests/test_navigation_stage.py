@@ -9,13 +9,20 @@ import subprocess
 import sys
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 
 from navhrl.cli import CONFIG_DIR
 from navhrl.config import AgentConfig, register_configs
-from navhrl.nav_analysis import convergence_episode, table1_columns, table1_markdown, table2_row
+from navhrl.nav_analysis import (
+    convergence_episode,
+    node_mean_cells,
+    table1_columns,
+    table1_markdown,
+    table2_row,
+)
 from navhrl.pipeline import STAGES
-from navhrl.stages.navigate import agent_config, agent_folder
+from navhrl.stages.navigate import agent_config
 
 register_configs()
 
@@ -26,72 +33,54 @@ def _compose(*overrides: str):
 
 
 def test_agent_config_holds_the_paper_numbers() -> None:
-    cfg = _compose("stage=navigate", "experiment=paper")
+    """``agent=paper`` is the paper's recipe as printed; the default ``agent=hrl`` keeps its
+    numbers (learning rates, buffers, discount, rewards, option limit) and batches them."""
+    cfg = _compose("stage=navigate", "experiment=paper", "agent=paper")
     agent = agent_config(cfg)
     assert isinstance(agent, AgentConfig) and agent.kind == "hrl" and "navigate" in STAGES
     assert agent.episodes == 44000 and agent.gamma == 0.99 and agent.option_steps == 100
     assert (agent.high.lr, agent.low.lr) == (5e-4, 1e-4)
     assert (agent.high.buffer_size, agent.low.buffer_size) == (3000, 8000)
     assert agent.high.batch_size == agent.low.batch_size == 32
+    assert agent.low.updates_per_transition == agent.high.updates_per_transition == 1.0
     assert (agent.low.eps_init, agent.low.eps_end) == (1.0, 0.1)
+    assert (agent.envs, agent.action_repeat, agent.hindsight, agent.loss_function) == (
+        1, 1, 0, "l2"
+    )  # fmt: skip
+    assert not (agent.neighbour_subgoals or agent.no_return or agent.target_subgoal)
     r = agent.rewards
     assert (r.node_change, r.subgoal, r.collision, r.step) == (-0.05, 0.2, -1.0, -0.01)
     assert cfg.env.goal_reward == 2.0 and cfg.env.collision_reward == -1.0
     assert cfg.env.max_steps == 1000 and cfg.map.nodes == 14
+    recipe = agent_config(_compose("experiment=paper"))
+    for key in ("gamma", "option_steps", "episodes", "rewards"):
+        assert getattr(recipe, key) == getattr(agent, key), key
+    for level in ("high", "low"):
+        a, b = getattr(recipe, level), getattr(agent, level)
+        assert (a.lr, a.buffer_size, a.hidden) == (b.lr, b.buffer_size, b.hidden)
+        # the same samples per transition: 32 (H: 128 every 4th; L: 256 every 8th decision)
+        assert a.batch_size * a.updates_per_transition == 32
     flat = agent_config(_compose("agent=ddqn", "experiment=paper"))
     assert flat.kind == "ddqn" and flat.rewards.node_change == 0.0 and flat.low.lr == 1e-4
-    assert flat.phase1_episodes == 0 and flat.episodes == 44000
+    assert flat.phase1_episodes == 0 and flat.episodes == 44000 and flat.hindsight == 0
+    # the flat baseline acts in the recipe's units: the same repeat and discount
+    assert (flat.action_repeat, flat.discount_unit) == (recipe.action_repeat, recipe.discount_unit)
+    assert flat.low == recipe.low and flat.envs == recipe.envs
 
 
-def test_hrl_her_config_is_hrl_fast_with_the_diagnosis_settings() -> None:
-    her = agent_config(_compose("experiment=paper", "agent=hrl_her"))
-    fast = agent_config(_compose("experiment=paper", "agent=hrl_fast"))
-    assert (her.hindsight, her.loss_function, her.max_grad_norm) == (1, "smooth_l1", 10.0)
-    assert her.low.updates_per_transition * her.low.batch_size == 32  # samples per env step
-    assert her.low.target_update == 1000 and her.target_subgoal and her.target_entry
-    assert her.action_repeat == 8 and fast.action_repeat == 1  # only the recipe repeats moves
-    assert (her.envs, her.high, her.episodes) == (fast.envs, fast.high, fast.episodes)
-
-
-def test_hrl_units_preset_is_hrl_her_with_the_session_8_overrides() -> None:
-    """``agent=hrl_units`` is ``agent=hrl_her`` with its five overrides: the same agent config and
-    so the same agent folder (a run started with the overrides resumes under the preset)."""
-    preset = _compose("experiment=paper", "agent=hrl_units")
-    overrides = ["neighbour_subgoals=true", "no_return=true", "discount_unit=decision",
-                 "option_unit=decision", "node_change_per=option"]  # fmt: skip
-    spelled = _compose("experiment=paper", "agent=hrl_her", *[f"agent.{o}" for o in overrides])
-    assert agent_config(preset) == agent_config(spelled)
-    assert agent_folder(preset) == agent_folder(spelled)
-    her = agent_config(_compose("experiment=paper", "agent=hrl_her"))
-    assert (her.discount_unit, her.option_unit, her.node_change_per) == ("step",) * 3
-    assert agent_folder(preset) != agent_folder(_compose("experiment=paper", "agent=hrl_her"))
-
-
-def test_hrl_units_fast_preset_is_hrl_units_with_a_quarter_of_the_updates() -> None:
-    """``agent=hrl_units_fast``: a quarter of ``hrl_units``' L_DQN updates (8 samples per stored
-    transition instead of 32), target copies after as many transitions, nothing else changed
-    (the same agent folder as the spelled-out overrides)."""
-    fast = _compose("experiment=paper", "agent=hrl_units_fast")
-    units = _compose("experiment=paper", "agent=hrl_units")
-    spelled = _compose(
-        "experiment=paper",
-        "agent=hrl_units",
-        "agent.low.updates_per_transition=0.03125",
-        "agent.low.target_update=250",
-    )
-    assert agent_config(fast) == agent_config(spelled)
-    assert agent_folder(fast) == agent_folder(spelled) != agent_folder(units)
-    a, b = agent_config(fast), agent_config(units)
-    assert a.low.batch_size * a.low.updates_per_transition == 8
-    # stored transitions between target copies: 250 / (1/32) = 1000 / (1/8) = 8000
-    assert a.low.target_update / a.low.updates_per_transition == (
-        b.low.target_update / b.low.updates_per_transition
-    )
-    a.low.updates_per_transition, a.low.target_update = (
-        b.low.updates_per_transition,
-        b.low.target_update,
-    )
-    assert a == b
+def test_the_default_agent_is_the_schemas_recipe() -> None:
+    """One source for the recipe's defaults: ``agent=hrl`` (the default) composes to the
+    schema's own :class:`AgentConfig` (only the seed interpolation aside); the laptop experiment
+    changes sizes and schedules only, never a rule of the recipe."""
+    recipe = agent_config(_compose("experiment=paper"))
+    assert recipe == AgentConfig(seed=recipe.seed)
+    laptop = agent_config(_compose())
+    rules = ("kind", "gamma", "hindsight", "action_repeat", "discount_unit", "option_unit",
+             "node_change_per", "target_subgoal", "target_entry", "neighbour_subgoals",
+             "no_return", "loss_function", "max_grad_norm", "rewards", "smdp", "envs")  # fmt: skip
+    for key in rules:
+        assert getattr(laptop, key) == getattr(recipe, key), key
+    assert laptop.episodes < recipe.episodes
 
 
 def test_agent_config_typo_is_an_error() -> None:
@@ -116,6 +105,18 @@ def test_convergence_episode_definition() -> None:
     row = table2_row(history, 14, window=3)
     assert row["convergence_episode"] == 200 and row["subgoals"] == 14
     assert abs(row["final_reward"] - 1.65) < 1e-9 and row["avg_trajectory_length"] == 500.0
+
+
+def test_node_mean_cells_is_the_mean_of_the_frames_each_node_wins() -> None:
+    cells = torch.tensor([[1.0, 0.0], [3.0, 2.0], [10.0, -4.0], [0.0, 0.0]])
+    nodes = torch.tensor([0, 0, 2, 0])
+    means = node_mean_cells(cells, nodes, 3)
+    torch.testing.assert_close(means[0], torch.tensor([4 / 3, 2 / 3]))
+    torch.testing.assert_close(means[2], torch.tensor([10.0, -4.0]))
+    assert bool(means[1].isnan().all())  # wins no frame
+    assert table1_markdown([{"episode": 5, "subgoals": [2, -1, 0]}]).splitlines()[3] == "| 2 | - |"
+    with pytest.raises(ValueError, match=r"nodes must lie in \[0, 2\], got \[0, 3\]"):
+        node_mean_cells(cells, torch.tensor([0, 3, 1, 1]), 3)
 
 
 def test_table1_columns_and_markdown() -> None:
@@ -159,6 +160,10 @@ def test_navigate_stage_smoke_run_and_resume(tmp_path) -> None:
     assert "Convergence Episodes" in (run / "table2.md").read_text()
     assert (run / "checkpoints" / "latest.json").is_file()
     assert summary["throughput"]["env_steps_per_s"] > 0
+    final = summary["final_evaluation"]  # live chain and cache, fixed and random starts
+    assert set(final["success"]) == {"live_fixed", "live_random", "cache_fixed", "cache_random"}
+    assert summary["table2"]["success_rate"] == final["success"]["live_fixed"]
+    assert set(final["cache_minus_live_points"]) == {"fixed", "random"}
     _run([*base, f"hydra.run.dir={run}"], env)  # again: resumes from the last checkpoint
     again = json.loads((run / "summary.json").read_text())
     assert again["resumed_from"] is not None

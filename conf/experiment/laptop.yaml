@@ -15,20 +15,15 @@ encoder:
 map:
   max_fits: 120               # fewer samples make the size a noisier step function of a_T: the
                               # 36-node HD-GWR search needed 40-120 fits here (paper scale: < 40)
-agent:                        # batched robots, fewer but larger updates (as agent=hrl_fast) ...
-  episodes: 3000              # ... and a 3000-episode run (paper: 44,000)
-  envs: 64
-  cache_spacing: 0.5          # pose-grid cache step (paper scale: 0.25; the step size is 0.2)
+agent:                        # the same recipe, a shorter run with fewer updates:
+  episodes: 3000              # a 3000-episode run (paper: 44,000)
+  cache_spacing: 0.5          # pose-grid cache step (interpolated; paper scale: 0.25)
   phase1_episodes: 300        # 10% of the run, as 2000 of ~20,000 would be
   eval_every: 150
   checkpoint_every: 150
   high:
-    batch_size: 128
-    updates_per_transition: 0.25
-    target_update: 25
     eps_anneal_episodes: 2400 # epsilon 1 -> 0.1 over phase 2 up to 90% of the run
   low:
-    batch_size: 256
-    updates_per_transition: 0.03125
-    target_update: 250
+    updates_per_transition: 0.03125  # one update of 256 every 32nd decision
+    target_update: 250        # optimiser steps between copies (8000 decisions, as at paper scale)
     eps_anneal_episodes: 2700 # epsilon 1 -> 0.1 over 90% of the run

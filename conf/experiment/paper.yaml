@@ -1,5 +1,4 @@
 # @package _global_
 # The paper's sizes (Sections 5.2-5.4): every config group's own values, unchanged:
 # 8000 turning + 10000 forward frames, RatLab's 32-channel network, 14 + 36 map nodes,
-# 44,000 episodes with one robot and one update of 32 per step. Hours on a laptop; combine with
-# agent=hrl_fast / agent=ddqn_fast for batched robots and fewer, larger updates.
+# 44,000 training episodes.

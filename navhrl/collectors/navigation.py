@@ -19,6 +19,12 @@ Two-phase training (Section 5.4.1): during the first ``phase1_episodes`` only th
 learns, subgoals are uniformly random and an option lasts at most ``phase1_option_steps``; then
 both levels learn with options of up to ``option_steps`` (100).
 
+The agent knows only what the robot perceives (place cells and their PC-GWR node) and the env's
+reward, collision and termination signals: an episode that terminates without a collision has
+reached the target. With ``target_subgoal`` it learns the target's node from experience, as the
+node it was in whenever it got there (:attr:`target_node`); the true pose that the env reports
+for analysis (``pose``, Figure 10's trajectory) never reaches a network or the option logic.
+
 Every ``eval_every`` finished training episodes (and before training) :meth:`evaluate` runs the
 greedy policy (epsilon 0 at both levels) from the fixed start in a separate env and appends a row
 to :attr:`history`; every ``checkpoint_every`` episodes :meth:`save` writes everything needed to
@@ -46,7 +52,6 @@ from navhrl.collectors.state_io import load_tree, save_tree
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.losses.ddqn import DoubleDQN
-from navhrl.modules.exploration import ExtendedEpsilonGreedy
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
@@ -54,11 +59,15 @@ __all__ = ["NavigationTrainer", "latest_checkpoint"]
 log = logging.getLogger(__name__)
 
 #: ``make_env(batch_size, start_mode, seed) -> env`` whose observations carry ``place_cells``,
-#: ``pc_node``, ``pose``, ``at_target`` and ``collided`` (a :class:`CachedNavigationEnv` or a
-#: ``TransformedEnv`` of :class:`NavigationEnv` with the encoder and map transforms).
+#: ``pc_node``, ``collided`` and ``pose`` (a ``TransformedEnv`` of :class:`NavigationEnv` with
+#: the encoder and map transforms, or of :class:`CachedNavigationEnv` with the map transform).
 EnvFactory = Callable[[int, str, int], EnvBase]
 
-_OBS_KEYS = ("place_cells", "pc_node", "pose", "at_target", "collided")
+#: what the agent reads of an observation: the place cells, their node, the collision flag
+_AGENT_KEYS = ("place_cells", "pc_node", "collided")
+#: carried along for the records only (Figure 10's trajectory): never read by the agent
+_RECORD_KEYS = ("pose",)
+_OBS_KEYS = _AGENT_KEYS + _RECORD_KEYS
 #: the per-robot entries of a step's ``info`` that the option statistics read
 _PER_ROBOT = ("option_end", "goal", "start", "reached")
 
@@ -120,10 +129,12 @@ class NavigationTrainer:
             evaluation env (``cfg.eval_episodes`` robots, ``"fixed"`` start).
         n_cells: number of place cells (state size).
         n_nodes: number of PC-GWR nodes (subgoals).
-        node_cells: ``[n_nodes, n_cells]`` the nodes' prototypes (GWR weights): the states at
-            which Table 1 reads H_DQN's subgoal choice.
+        node_cells: ``[n_nodes, n_cells]`` a typical place-cell vector of each node (the mean
+            of the exploration frames it wins, :func:`navhrl.nav_analysis.node_mean_cells`): the
+            states at which Table 1 reads H_DQN's subgoal choice.
         cell_stats: ``(mean, std)`` of the place cells for the networks' input standardisation
-            (used when ``cfg.normalize_inputs``; clipped to ``cfg.input_clip`` std).
+            (used when ``cfg.normalize_inputs``; clipped to ``cfg.input_clip`` std): over the
+            exploration frames, what the robot has seen.
         device: device of the networks and replay memories.
         progress: show a tqdm progress bar.
         mask_current_node: H_DQN never picks the node the robot is in (greedy, random and in
@@ -138,25 +149,24 @@ class NavigationTrainer:
             in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
             is not a state of the option). Default True; False: only the option ends.
         hindsight: relabel up to this many of each robot's latest low-level steps with the node
-            it has just entered (with ``target_node``: the target's node when it reached the
-            target, not when it entered that node) as their subgoal (reached on the entering
-            step, +0.2 and terminal; -0.01 before), stored in D_L next to the real transitions
-            without extra updates (more positive examples for L_DQN; after Andrychowicz et al.'s
-            hindsight experience replay). Not in the paper; 0 (default): off.
-        target_node: the PC-GWR node of the target position (the stage computes it), or
-            ``None``. The target is a point (within ``target_radius``) inside that node's region,
-            so entering the node does not reach it: an option whose subgoal is the target node
-            ends at the target instead (L_DQN gets the subgoal reward there), and H_DQN may pick
-            the target node while the robot is in it (the current-node mask exempts it).
-            ``None``: every subgoal is reached by entering its node.
-        target_entry: with ``target_node``, an option towards the target's node that starts
+            it has just entered (with a known :attr:`target_node`: the target's node when it
+            reached the target, not when it entered that node) as their subgoal (reached on the
+            entering step, +0.2 and terminal; -0.01 before), stored in D_L next to the real
+            transitions without extra updates (more positive examples for L_DQN; after
+            Andrychowicz et al.'s hindsight experience replay). Not in the paper; 0 (default): off.
+        target_subgoal: learn the target's PC-GWR node from experience (:attr:`target_node`: the
+            node most often current when a training episode reached the target; unknown until
+            one did). The target is a point (within ``target_radius``) inside that node's region,
+            so entering the node does not reach it: once the node is known, an option whose
+            subgoal is the target's node ends at the target instead (L_DQN gets the subgoal
+            reward there), and H_DQN may pick that node while the robot is in it (the
+            current-node mask exempts it). False (default): every subgoal is reached by
+            entering its node.
+        target_entry: with ``target_subgoal``, an option towards the target's node that starts
             *outside* it ends on entering it, like any other; only one that starts inside it
             (H_DQN picks the node it is in) ends at the target. Otherwise (False, the default)
             every option towards that node ends at the target, so from a neighbouring node one
             option has to cover the whole way to the target point. Needs ``hindsight`` <= 1.
-        explore_repeat: the low level's (and the flat baseline's) exploration repeats a random
-            action for ``n ~ zeta(2)`` steps, ``n <= explore_repeat`` (ez-greedy,
-            :mod:`navhrl.modules.exploration`); 1 (default): plain epsilon-greedy.
         subgoal_edges: ``[E, 2]`` edges of the PC-GWR, or ``None``. Given, H_DQN may pick only
             the map neighbours of the robot's node (and the target's node from itself): the
             topological map says which subgoals one option can reach. Not in the paper (its
@@ -172,12 +182,6 @@ class NavigationTrainer:
             by ``gamma^n`` (:mod:`navhrl.collectors.action_repeat`; frame-skip, Mnih et al.
             2015). Not in the paper; 1 (default): a decision every step. Hindsight then
             relabels the last decision only (``hindsight`` must be 0 or 1).
-        no_hub_subgoals: with ``subgoal_edges``, a node linked to more than half of the map's
-            nodes (a hub) is never a subgoal, except the target's node or where a node has no
-            other neighbour. The PC-GWR of the paper world has one (degree 13 of 13): its
-            prototype wins atypical views along the walls everywhere, so its region has
-            fragments next to most nodes, and L_DQN "reaches" it by heading for a wall
-            (docs/navigation.md, "Session 7"). Not in the paper; default False.
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
             (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
@@ -208,13 +212,11 @@ class NavigationTrainer:
         mask_current_node: bool = True,
         timeout_ends_episode: bool = True,
         hindsight: int = 0,
-        explore_repeat: int = 1,
-        target_node: int | None = None,
+        target_subgoal: bool = False,
         subgoal_edges: torch.Tensor | None = None,
         action_repeat: int = 1,
         no_return: bool = False,
         target_entry: bool = False,
-        no_hub_subgoals: bool = False,
         discount_unit: str = "step",
         option_unit: str = "step",
         node_change_per: str = "step",
@@ -227,22 +229,19 @@ class NavigationTrainer:
         self.timeout_ends_episode = bool(timeout_ends_episode)
         self.hindsight = int(hindsight) if cfg.kind == "hrl" else 0
         self.hierarchical = cfg.kind == "hrl"
-        if target_node is not None and not 0 <= int(target_node) < int(n_nodes):
-            raise ValueError(f"target_node must be in [0, {n_nodes - 1}], got {target_node}")
-        use_target = target_node is not None and self.hierarchical
-        self.target_node = int(target_node) if use_target else None
-        self.target_entry = bool(target_entry) and self.target_node is not None
+        self.target_subgoal = bool(target_subgoal) and self.hierarchical
+        self.target_entry = bool(target_entry) and self.target_subgoal
         if self.target_entry and self.hindsight > 1:
             raise ValueError(f"target_entry works with hindsight 0 or 1, got {self.hindsight}")
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
+        #: how often each node was current when a training episode reached the target
+        self.goal_visits = torch.zeros(self.n_nodes, dtype=torch.long)
         self.neighbours = self._neighbours(subgoal_edges) if self.hierarchical else None
         self.no_return = bool(no_return) and self.hierarchical
         if self.no_return and not self.mask_current_node:
             raise ValueError(
                 "no_return restricts H_DQN's choice by its mask: set mask_current_node"
             )
-        drop_hubs = no_hub_subgoals and self.hierarchical
-        self.hubs, self.neighbours = self._without_hubs() if drop_hubs else (None, self.neighbours)
         if node_change_per not in ("step", "option"):
             raise ValueError(f"node_change_per must be 'step' or 'option', got {node_change_per!r}")
         self.change_per_option = node_change_per == "option" and self.hierarchical
@@ -278,16 +277,11 @@ class NavigationTrainer:
         self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
-        self._set_repeats(int(explore_repeat), int(action_repeat), discount_unit, option_unit)
+        self._set_repeats(int(action_repeat), discount_unit, option_unit)
         self.tracker = OptionTracker(
             cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp, self.per_decision
         )
         self.repeat = self._action_repeat(cfg.envs)
-        self.ez = (
-            ExtendedEpsilonGreedy(cfg.envs, self.n_actions, self.explore_repeat, device=self.device)
-            if self.explore_repeat > 1
-            else None
-        )
         self.episodes = 0  # finished training episodes
         self.env_steps = 0
         self.history: list[dict[str, Any]] = []
@@ -319,22 +313,19 @@ class NavigationTrainer:
                 "valid": torch.zeros(b, k, dtype=torch.bool, device=self.device),
             }
 
-    def _set_repeats(
-        self, explore_repeat: int, action_repeat: int, discount_unit: str, option_unit: str
-    ) -> None:
-        """Check and keep the exploration repeat, the action repeat, the discount unit and the
-        unit of the option's step limit."""
+    def _set_repeats(self, action_repeat: int, discount_unit: str, option_unit: str) -> None:
+        """Check and keep the action repeat, the discount unit and the unit of the option's
+        step limit."""
         if action_repeat < 1:
             raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
-        if action_repeat > 1 and (explore_repeat > 1 or self.hindsight > 1):
+        if action_repeat > 1 and self.hindsight > 1:
             raise ValueError(
-                "action_repeat > 1 works with explore_repeat = 1 and hindsight 0 or 1, got "
-                f"explore_repeat={explore_repeat}, hindsight={self.hindsight}"
+                f"action_repeat > 1 works with hindsight 0 or 1, got hindsight={self.hindsight}"
             )
         for name, unit in (("discount_unit", discount_unit), ("option_unit", option_unit)):
             if unit not in ("step", "decision"):
                 raise ValueError(f"{name} must be 'step' or 'decision', got {unit!r}")
-        self.explore_repeat, self.action_repeat = explore_repeat, action_repeat
+        self.action_repeat = action_repeat
         self.per_decision = discount_unit == "decision" and action_repeat > 1
         self.options_in_decisions = option_unit == "decision" and action_repeat > 1
 
@@ -351,6 +342,15 @@ class NavigationTrainer:
     @property
     def phase(self) -> int:
         return 1 if self.episodes < self.cfg.phase1_episodes else 2
+
+    @property
+    def target_node(self) -> int | None:
+        """The target's PC-GWR node as learned (``target_subgoal``): the node most often current
+        when a training episode reached the target; ``None`` before the first or without
+        ``target_subgoal``."""
+        if not self.target_subgoal or int(self.goal_visits.sum()) == 0:
+            return None
+        return int(self.goal_visits.argmax())
 
     def _high_obs(
         self, cells: torch.Tensor, node: torch.Tensor, last: torch.Tensor | None = None
@@ -386,34 +386,21 @@ class NavigationTrainer:
             raise ValueError(f"subgoal_edges leave nodes {lonely} without a neighbour")
         return adj.to(self.device)
 
-    def _without_hubs(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``no_hub_subgoals``: the hubs ``[n_nodes]`` (nodes linked to more than half of the
-        map, but never the target's node: it must stay reachable) and the subgoal adjacency
-        without them (a node whose only neighbours are hubs keeps them)."""
-        if self.neighbours is None:
-            raise ValueError("no_hub_subgoals needs subgoal_edges (agent.neighbour_subgoals)")
-        hubs = self.neighbours.sum(1) > self.n_nodes // 2
-        if self.target_node is not None:
-            hubs[self.target_node] = False
-        kept = self.neighbours & ~hubs
-        return hubs, torch.where(kept.any(1, keepdim=True), kept, self.neighbours)
-
     def _subgoal_mask(self, node: torch.Tensor, last: torch.Tensor | None = None) -> torch.Tensor:
         """Allowed subgoals ``[n, n_nodes]``: every node but the current one, or with
-        ``subgoal_edges`` its map neighbours only (the target's node stays allowed from itself:
-        reaching it means reaching the target); with ``no_return``, not the robots' ``last``
-        nodes either (``[n]``, ``-1``: none) where another subgoal remains; with
-        ``no_hub_subgoals``, no hub either where another neighbour remains (in
-        :attr:`neighbours`)."""
+        ``subgoal_edges`` its map neighbours only (the target's node, once known, stays allowed
+        from itself: reaching it means reaching the target); with ``no_return``, not the robots'
+        ``last`` nodes either (``[n]``, ``-1``: none) where another subgoal remains."""
         if self.neighbours is not None:
             mask = self.neighbours[node]  # advanced indexing: a copy
         else:
             mask = F.one_hot(node, self.n_nodes) == 0
-        if self.target_node is not None:
+        target = self.target_node
+        if target is not None:
             if self.neighbours is not None:
-                mask[:, self.target_node] |= node == self.target_node
+                mask[:, target] |= node == target
             else:
-                mask[:, self.target_node] = True
+                mask[:, target] = True
         if self.no_return and last is not None:
             back = F.one_hot(last.clamp(min=0), self.n_nodes).bool() & (last >= 0)[:, None]
             kept = mask & ~back
@@ -428,14 +415,16 @@ class NavigationTrainer:
         start: torch.Tensor,
     ) -> torch.Tensor:
         """Whether each robot's step reached its subgoal: entering the node, or for the
-        target's node (``target_node``) reaching the target (with ``target_entry`` only for the
-        options that started in that node, ``start``; the others also by entering it)."""
+        target's node (:attr:`target_node`, once known) reaching the target (with
+        ``target_entry`` only for the options that started in that node, ``start``; the others
+        also by entering it)."""
         reached = next_node == subgoal
-        if self.target_node is not None:
-            to_target = subgoal == self.target_node
+        target = self.target_node
+        if target is not None:
+            to_target = subgoal == target
             if self.target_entry:
                 reached = reached | (to_target & at_target)
-                to_target = to_target & (start == self.target_node)
+                to_target = to_target & (start == target)
             reached = torch.where(to_target, at_target, reached)
         return reached
 
@@ -474,10 +463,7 @@ class NavigationTrainer:
             query = TensorDict(place_cells=cells, subgoal=subgoal, batch_size=cells.shape[:1])
         else:
             query = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        if explore and self.ez is not None:  # training only: evaluations are greedy
-            action = self.ez(self.low.act(query, False), self.low.epsilon)
-        else:
-            action = self.low.act(query, explore)
+        action = self.low.act(query, explore)
         if repeat is not None:
             action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
         td = obs.select(*_OBS_KEYS).clone(False)
@@ -488,6 +474,7 @@ class NavigationTrainer:
         env_reward = nxt["reward"].reshape(-1)
         terminated, done = nxt["terminated"].reshape(-1), nxt["done"].reshape(-1)
         collided = nxt["collided"].reshape(-1)
+        at_target = terminated & ~collided  # the env ends an episode at the target or a wall
         r_e = extrinsic_reward(env_reward, node, next_node, self.rewards)
         info = {
             "cells": cells,
@@ -501,12 +488,11 @@ class NavigationTrainer:
             "terminated": terminated,
             "done": done,
             "collided": collided,
-            "at_target": nxt["at_target"].reshape(-1),
+            "at_target": at_target,
             "pose": nxt["pose"],
             "subgoal": subgoal,
         }
         if self.hierarchical:
-            at_target = nxt["at_target"].reshape(-1)
             reached = self._reached(next_node, tracker.subgoal, at_target, tracker.start_node)
             info["goal"] = tracker.subgoal.clone()
             info["start"] = tracker.start_node.clone()
@@ -624,6 +610,9 @@ class NavigationTrainer:
             self._count_options(info, self._options)
             high = info["high"].exclude("pc_node")
             self.high.extend(high, credit=phase == 2)
+        if self.target_subgoal:
+            won = info["next_node"][info["at_target"]]
+            self.goal_visits += torch.bincount(won.cpu(), minlength=self.n_nodes)
         self.env_steps += info["action"].shape[0]
         self._ep_return += info["r_e"]
         self._ep_length += 1
@@ -636,8 +625,6 @@ class NavigationTrainer:
             self._ep_return[done] = 0.0
             self._ep_length[done] = 0
             self.episodes += n_done
-            if self.ez is not None:
-                self.ez.stop(done)
             self.low.anneal(n_done)
             if self.hierarchical and phase == 2:
                 self.high.anneal(n_done)
@@ -701,16 +688,17 @@ class NavigationTrainer:
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Hindsight's goal for robots that moved from ``node`` to ``next_node``: ``(entered,
         goal, to_target)``. A robot entered a goal when it reached a new node without a collision;
-        with ``target_node``, reaching the target counts as reaching the target's node, and
-        entering that node counts only with ``target_entry``."""
+        with a known :attr:`target_node`, reaching the target counts as reaching the target's
+        node, and entering that node counts only with ``target_entry``."""
         entered = (next_node != node) & ~collided
         to_target = torch.zeros_like(entered)
-        if self.target_node is not None:
+        target = self.target_node
+        if target is not None:
             to_target = at_target & ~collided
             if not self.target_entry:  # entering the target's node does not reach it
-                entered = entered & (next_node != self.target_node)
+                entered = entered & (next_node != target)
             entered = entered | to_target
-            next_node = torch.where(to_target, self.target_node, next_node)
+            next_node = torch.where(to_target, target, next_node)
         return entered, next_node, to_target
 
     def _decision_hindsight(self, info: dict[str, torch.Tensor]) -> TensorDict:
@@ -816,14 +804,17 @@ class NavigationTrainer:
 
     # ------------------------------------------------------------------ evaluation
     @torch.no_grad()
-    def evaluate(self) -> dict[str, Any]:
-        """Greedy episodes from the fixed start (one per eval robot, the same start headings at
-        every evaluation): mean extrinsic reward, success rate, mean length; robot 0's
-        trajectory is kept in :attr:`last_trajectory` (poses, nodes, subgoals), every episode's
-        start pose, success, length and discounted returns in :attr:`last_episodes`."""
+    def evaluate(self, env: EnvBase | None = None, seed: int | None = None) -> dict[str, Any]:
+        """Greedy episodes, one per robot of ``env`` (default: the evaluation env, the fixed
+        start, the same start headings at every evaluation; another env, e.g. the live chain or
+        random starts, gives the same figures for its starts, seeded by ``seed``): mean
+        extrinsic reward, success rate, mean length; robot 0's trajectory is kept in
+        :attr:`last_trajectory` (poses, nodes, subgoals), every episode's start pose, success,
+        length and discounted returns in :attr:`last_episodes`."""
         start = time.perf_counter()
-        env, n = self.eval_env, self.cfg.eval_episodes
-        env.set_seed(self.cfg.seed + 10_000)
+        env = self.eval_env if env is None else env
+        n = int(env.batch_size[0])
+        env.set_seed(self.cfg.seed + 10_000 if seed is None else int(seed))
         obs = env.reset()
         tracker = OptionTracker(
             n, self.n_cells, self.cfg.gamma, self.device, self.smdp, self.per_decision
@@ -906,14 +897,16 @@ class NavigationTrainer:
 
     @torch.no_grad()
     def subgoals(self) -> list[int]:
-        """H_DQN's greedy subgoal at each PC-GWR node (its prototype as the state; Table 1)."""
+        """H_DQN's greedy subgoal at each PC-GWR node, read at the node's typical place cells
+        (``node_cells``; Table 1); ``-1`` for a node without them (NaN)."""
         if not self.hierarchical or self.node_cells is None:
             return []
-        q = self.high.qnet(self.node_cells)
-        if self.mask_current_node:  # the prototype of node k is a state in node k
+        known = ~self.node_cells.isnan().any(-1)
+        q = self.high.qnet(torch.nan_to_num(self.node_cells))
+        if self.mask_current_node:  # node k's typical cells are a state in node k
             nodes = torch.arange(self.n_nodes, device=q.device)
             q = q.masked_fill(~self._subgoal_mask(nodes), -torch.inf)
-        return q.argmax(-1).tolist()
+        return torch.where(known, q.argmax(-1), -1).tolist()
 
     @torch.no_grad()
     def act_greedy(self, cells: torch.Tensor, subgoal: torch.Tensor | None = None) -> torch.Tensor:
@@ -950,7 +943,7 @@ class NavigationTrainer:
             "options": dict(self._options),
             "episodes_ended": dict(self._episodes_ended),
             "recent": dict(self._recent) if self.hindsight else None,
-            "ez": self.ez.state_dict() if self.ez is not None else None,
+            "goal_visits": self.goal_visits.clone(),
             "repeat": self.repeat.state_dict() if self.repeat is not None else None,
             "history": self.history,
             "subgoal_table": self.subgoal_table,
@@ -992,8 +985,8 @@ class NavigationTrainer:
         self.next_eval, self.next_checkpoint = int(c["next_eval"]), int(c["next_checkpoint"])
         if self.hindsight and state.get("recent") is not None:
             self._recent = {k: v.to(self.device) for k, v in state["recent"].items()}
-        if self.ez is not None and state.get("ez") is not None:
-            self.ez.load_state_dict(state["ez"])
+        if "goal_visits" in state:  # checkpoints before the learned target node have none
+            self.goal_visits = state["goal_visits"].long().cpu().clone()
         if self.repeat is not None:
             if state.get("repeat") is None:
                 raise ValueError(

@@ -1,20 +1,22 @@
 """The real encoders, precomputed on a fine pose grid (a throughput option for Section 5.4).
 
 Rendering a panorama and running the hierarchical SFA on it costs about 0.5 + 1-3 ms per frame
-on a CPU core, far more than the Q-networks. But the agent's state depends only on the pose, and
+on a CPU core, far more than the Q-networks. But the place cells depend only on the pose, and
 only 8 headings ever occur (every compass action turns the robot to its direction; with
 ``NavigationEnv(start_heading="compass")`` the start heading is one of them too). So
 :class:`PoseCodeCache` renders every position of a square raster (step ``spacing``, covering the
-arena's bounding box) at the 8 compass headings once, runs the trained place-cell network and
-the PC-GWR on those frames, and stores ``place_cells [nx, ny, 8, C]`` and ``pc_node [nx, ny, 8]``.
-A lookup returns the values of the nearest grid pose: exact at grid poses (the same numbers the
-live ``EncoderTransform`` + ``MapTransform`` produce there), and off-grid within
-``spacing / sqrt(2)`` in position. Grid points that are not in free space take the values of the
-nearest free grid point (the robot never stands there; they can only be the nearest point of a
-pose near a wall on a coarse grid).
+arena's bounding box) at the 8 compass headings once, runs the trained place-cell network on
+those frames and stores ``place_cells [nx, ny, 8, C]``. A lookup interpolates the four grid
+points around a position bilinearly (at its compass heading): exact at grid poses (the numbers
+the live ``EncoderTransform`` produces there) and, since slow features vary smoothly with the
+position, close to them in between, so that every move changes the observation. Grid points
+that are not in free space take the values of the nearest free grid point (the robot never
+stands there; they only enter the interpolation next to walls).
 
 :class:`CachedNavigationEnv` is :class:`NavigationEnv` whose observations come from the cache:
-``place_cells``, ``pc_node``, ``pose``, ``at_target``, ``collided`` and no ``pixels``.
+``place_cells``, ``pose``, ``at_target``, ``collided`` and no ``pixels``: a drop-in for
+``NavigationEnv -> EncoderTransform``. The map comes after it as in the live chain:
+``TransformedEnv(CachedNavigationEnv(...), MapTransform(pc_gwr))``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from tensordict import TensorDict
 from torch import nn
-from torchrl.data import Binary, Categorical, Composite, Unbounded
+from torchrl.data import Binary, Composite, Unbounded
 from tqdm.auto import tqdm
 
 from navhrl.envs.motion import COMPASS_NAMES
@@ -42,13 +44,12 @@ N_HEADINGS = len(COMPASS_NAMES)
 
 
 class PoseCodeCache:
-    """Place cells and PC-GWR nodes of the 8 compass headings at every point of a square raster.
+    """Place cells of the 8 compass headings at every point of a square raster.
 
     Args:
         origin: ``(x, y)`` of grid point ``(0, 0)``.
         spacing: distance between neighbouring grid points.
         cells: ``[nx, ny, 8, C]`` place-cell activities; heading ``k`` is ``k * 45`` degrees.
-        nodes: ``[nx, ny, 8]`` best-matching PC-GWR node of ``cells``.
         free: ``[nx, ny]`` whether the grid point is in free space (else values were copied).
     """
 
@@ -57,16 +58,17 @@ class PoseCodeCache:
         origin: tuple[float, float],
         spacing: float,
         cells: torch.Tensor,
-        nodes: torch.Tensor,
         free: torch.Tensor,
     ) -> None:
         if cells.ndim != 4 or cells.shape[2] != N_HEADINGS:
             raise ValueError(f"cells must be [nx, ny, {N_HEADINGS}, C], got {tuple(cells.shape)}")
-        if nodes.shape != cells.shape[:3] or free.shape != cells.shape[:2]:
-            raise ValueError("nodes must be [nx, ny, 8] and free [nx, ny], matching cells")
+        if free.shape != cells.shape[:2]:
+            raise ValueError(
+                f"free must be [nx, ny] = {tuple(cells.shape[:2])}, got {tuple(free.shape)}"
+            )
         self.origin = (float(origin[0]), float(origin[1]))
         self.spacing = float(spacing)
-        self.cells, self.nodes, self.free = cells.float(), nodes.long(), free.bool()
+        self.cells, self.free = cells.float(), free.bool()
 
     @property
     def n_cells(self) -> int:
@@ -77,13 +79,7 @@ class PoseCodeCache:
         return self.cells.shape[0], self.cells.shape[1]
 
     def to(self, device: torch.device | str) -> PoseCodeCache:
-        return PoseCodeCache(
-            self.origin,
-            self.spacing,
-            self.cells.to(device),
-            self.nodes.to(device),
-            self.free.to(device),
-        )
+        return PoseCodeCache(self.origin, self.spacing, self.cells.to(device), self.free.to(device))
 
     @staticmethod
     def grid_positions(world: World, spacing: float) -> tuple[torch.Tensor, tuple[int, int]]:
@@ -104,12 +100,11 @@ class PoseCodeCache:
         cls,
         renderer: PanoramaRenderer,
         encoder: nn.Module,
-        gwr: nn.Module,
         spacing: float,
         batch: int = 512,
         progress: bool = False,
     ) -> PoseCodeCache:
-        """Render, encode and localize every free grid pose (the real networks, no shortcut)."""
+        """Render and encode every free grid pose (the real network, no shortcut)."""
         world = renderer.world
         grid, (nx, ny) = cls.grid_positions(world, spacing)
         flat = grid.reshape(-1, 2)
@@ -134,22 +129,28 @@ class PoseCodeCache:
         rank = torch.full((len(flat),), -1, dtype=torch.long)
         rank[free_idx] = torch.arange(len(free_idx))
         cells = free_cells[rank[nearest]].reshape(nx, ny, N_HEADINGS, -1)
-        nodes = gwr(cells.reshape(-1, cells.shape[-1])).reshape(nx, ny, N_HEADINGS)
         x0, y0, _, _ = world.bounds
-        return cls((x0, y0), spacing, cells, nodes.cpu(), free.reshape(nx, ny))
+        return cls((x0, y0), spacing, cells, free.reshape(nx, ny))
 
-    def index(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Grid indices ``(i, j, k)`` of the nearest grid pose of positions ``[..., 2]`` and
-        headings ``[...]``."""
+    def lookup(self, pos: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+        """Place cells ``[..., C]`` at positions ``[..., 2]`` and headings ``[...]``: the bilinear
+        interpolation of the four grid points around each position (outside the raster: its
+        border values) at the nearest compass heading."""
         nx, ny = self.shape
-        i = torch.round((pos[..., 0] - self.origin[0]) / self.spacing).long().clamp(0, nx - 1)
-        j = torch.round((pos[..., 1] - self.origin[1]) / self.spacing).long().clamp(0, ny - 1)
-        return i, j, compass_index(heading)
-
-    def lookup(self, pos: torch.Tensor, heading: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(place_cells [..., C], pc_node [...])`` at the nearest grid pose."""
-        i, j, k = self.index(pos, heading)
-        return self.cells[i, j, k], self.nodes[i, j, k]
+        u = ((pos[..., 0] - self.origin[0]) / self.spacing).clamp(0, nx - 1)
+        v = ((pos[..., 1] - self.origin[1]) / self.spacing).clamp(0, ny - 1)
+        i0 = u.floor().long().clamp(max=max(nx - 2, 0))
+        j0 = v.floor().long().clamp(max=max(ny - 2, 0))
+        i1, j1 = (i0 + 1).clamp(max=nx - 1), (j0 + 1).clamp(max=ny - 1)
+        fu, fv = (u - i0)[..., None], (v - j0)[..., None]
+        k = compass_index(heading)
+        c = self.cells
+        return (
+            c[i0, j0, k] * (1 - fu) * (1 - fv)
+            + c[i1, j0, k] * fu * (1 - fv)
+            + c[i0, j1, k] * (1 - fu) * fv
+            + c[i1, j1, k] * fu * fv
+        )
 
     def save(self, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
         """Write the cache as safetensors (temporary file, then rename)."""
@@ -158,11 +159,7 @@ class PoseCodeCache:
         header = {"origin": f"{self.origin[0]!r},{self.origin[1]!r}", "spacing": repr(self.spacing)}
         header.update({k: str(v) for k, v in (meta or {}).items()})
         tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tensors = {
-            "cells": self.cells.contiguous(),
-            "nodes": self.nodes.contiguous(),
-            "free": self.free.contiguous(),
-        }
+        tensors = {"cells": self.cells.contiguous(), "free": self.free.contiguous()}
         save_file({k: v.cpu() for k, v in tensors.items()}, str(tmp), metadata=header)
         os.replace(tmp, path)
         return path
@@ -175,25 +172,21 @@ class PoseCodeCache:
             header = f.metadata() or {}
         tensors = load_file(str(path))
         ox, oy = (float(v) for v in header["origin"].split(","))
-        return cls(
-            (ox, oy), float(header["spacing"]), tensors["cells"], tensors["nodes"], tensors["free"]
-        )
+        return cls((ox, oy), float(header["spacing"]), tensors["cells"], tensors["free"])
 
 
 class CachedNavigationEnv(NavigationEnv):
     """:class:`NavigationEnv` whose observations are looked up in a :class:`PoseCodeCache`
-    instead of rendered and encoded: ``place_cells``, ``pc_node``, ``pose``, ``at_target``,
-    ``collided``. Dynamics, rewards and termination are RatLabEnv's.
+    instead of rendered and encoded: ``place_cells``, ``pose``, ``at_target``, ``collided``.
+    Dynamics, rewards and termination are RatLabEnv's.
 
     Args:
-        cache: the pose-grid cache of the trained place-cell network and PC-GWR.
-        n_nodes: number of PC-GWR nodes (the ``pc_node`` spec).
+        cache: the pose-grid cache of the trained place-cell network.
         *args, **kwargs: passed to :class:`NavigationEnv` (``start_heading`` defaults to
-            ``"compass"``, which keeps the first observation of an episode exact too).
+            ``"compass"``, which keeps the heading on the cache's 8 directions).
     """
 
-    def __init__(self, cache: PoseCodeCache, n_nodes: int, *args, **kwargs) -> None:
-        self.n_nodes = int(n_nodes)
+    def __init__(self, cache: PoseCodeCache, *args, **kwargs) -> None:
         self.cache = cache
         super().__init__(*args, **kwargs)
         self.cache = cache.to(self.device)
@@ -203,7 +196,6 @@ class CachedNavigationEnv(NavigationEnv):
         bs, dev = self.batch_size, self.device
         self.observation_spec = Composite(
             place_cells=Unbounded(shape=(*bs, self.cache.n_cells), dtype=torch.float32, device=dev),
-            pc_node=Categorical(n=self.n_nodes, shape=bs, dtype=torch.int64, device=dev),
             pose=Unbounded(shape=(*bs, 3), dtype=torch.float32, device=dev),
             at_target=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
             collided=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
@@ -212,12 +204,11 @@ class CachedNavigationEnv(NavigationEnv):
         )
 
     def _observation(self, collided: torch.Tensor) -> TensorDict:
-        cells, node = self.cache.lookup(self._pos, self._heading)
+        cells = self.cache.lookup(self._pos, self._heading)
         pose = torch.cat([self._pos, self._heading[:, None]], -1)
         at_target = (self._pos - self.target).norm(dim=-1, keepdim=True) <= self.target_radius
         return TensorDict(
             place_cells=cells,
-            pc_node=node,
             pose=pose,
             at_target=at_target,
             collided=collided[:, None],

@@ -45,7 +45,6 @@ NEUTRAL = {
     ("map", "hd_projection"): 0,
     ("agent", "neighbour_subgoals"): False,
     ("agent", "no_return"): False,
-    ("agent", "no_hub_subgoals"): False,
     ("agent", "target_entry"): False,
     ("agent", "action_repeat"): 1,
     ("agent", "discount_unit"): "step",

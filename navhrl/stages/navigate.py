@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 import logging
 import math
 import time
@@ -31,12 +32,11 @@ from torchrl.envs import Compose, EnvBase, TransformedEnv
 
 from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
 from navhrl.config import AgentConfig
-from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.map_analysis import node_regions
-from navhrl.nav_analysis import table1_columns, table1_markdown, table2_row
+from navhrl.nav_analysis import node_mean_cells, table1_columns, table1_markdown, table2_row
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import HD_ONLY, cache_key, make_renderer
 from navhrl.stages.maps import trained_maps
@@ -70,21 +70,21 @@ def agent_config(cfg: DictConfig) -> AgentConfig:
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(AgentConfig), cfg.agent))
 
 
-def pose_cache(cfg: DictConfig, renderer, encoder, gwr, folder: Path) -> PoseCodeCache:
-    """The pose-grid cache of this encoder and map, built once and stored next to the map."""
+def pose_cache(cfg: DictConfig, renderer, encoder, folder: Path) -> PoseCodeCache:
+    """The pose-grid cache of this place-cell network, built once and stored next to the map."""
     spacing = float(cfg.agent.cache_spacing)
-    path = folder / f"pose_cache-{spacing:g}.safetensors"
+    path = folder / f"place_cell_grid-{spacing:g}.safetensors"
     with cache_lock(path):
-        return _pose_cache(cfg, renderer, encoder, gwr, spacing, path)
+        return _pose_cache(cfg, renderer, encoder, spacing, path)
 
 
-def _pose_cache(cfg, renderer, encoder, gwr, spacing: float, path: Path) -> PoseCodeCache:
+def _pose_cache(cfg, renderer, encoder, spacing: float, path: Path) -> PoseCodeCache:
     if path.is_file():
         cache = PoseCodeCache.load(path)
         log.info("pose-grid cache loaded from %s", path)
         return cache
     start = time.perf_counter()
-    cache = PoseCodeCache.build(renderer, encoder, gwr, spacing, progress=cfg.progress)
+    cache = PoseCodeCache.build(renderer, encoder, spacing, progress=cfg.progress)
     seconds = time.perf_counter() - start
     cache.save(path, {"build_seconds": f"{seconds:.1f}"})
     frames = int(cache.free.sum()) * 8
@@ -128,18 +128,45 @@ def navigation_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
 
 
 def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
-    """Everything the trainer needs from the earlier stages: an env factory, the sizes, the
-    nodes' prototypes, the cell statistics and the map for the figures."""
+    """Everything the trainer needs from the earlier stages: the training and live env
+    factories, the sizes, each node's typical place cells, the cell statistics (all from the
+    exploration frames: what the robot has seen) and the map for the figures."""
     nets, _, _ = trained_encoders(cfg)
     maps, data, folder = trained_maps(cfg)
     pc_net, gwr = nets["place_cells"], maps["pc_gwr"]
     renderer = make_renderer(cfg)
     world = renderer.world
-    env_kw = navigation_env_kwargs(cfg)
     encoding = cfg.agent.encoding
     if encoding not in ("cache", "live"):
         raise ValueError(f"agent.encoding must be 'cache' or 'live', got {encoding!r}")
-    cache = pose_cache(cfg, renderer, pc_net, gwr, folder) if encoding == "cache" else None
+    cache = pose_cache(cfg, renderer, pc_net, folder) if encoding == "cache" else None
+    make_live_env = env_factory(cfg, renderer, pc_net, gwr)
+    cells = data["pc_cells"].float()
+    nodes = gwr(cells)
+    regions = node_regions(nodes, data["pc_pose"][:, :2].float(), gwr.n_nodes)
+    return {
+        "make_env": make_live_env if cache is None else env_factory(cfg, renderer, cache, gwr),
+        "make_live_env": make_live_env,
+        "n_cells": int(cells.shape[-1]),
+        "n_nodes": int(gwr.n_nodes),
+        "node_cells": node_mean_cells(cells, nodes, gwr.n_nodes),
+        "cell_stats": (cells.mean(0), cells.std(0)),
+        "world": world,
+        "centroid": regions["centroid"],
+        "edges": gwr.edges,
+        "cache": cache,
+    }
+
+
+def env_factory(
+    cfg: DictConfig, renderer, place_cells: torch.nn.Module | PoseCodeCache, gwr: torch.nn.Module
+):
+    """``make_env(batch, start_mode, seed)`` of the navigation chain: ``NavigationEnv`` ->
+    ``EncoderTransform(place-cell network)`` -> ``MapTransform(PC-GWR)`` (live: every step
+    rendered and encoded), or with a :class:`PoseCodeCache` in the network's place
+    ``CachedNavigationEnv`` -> ``MapTransform(PC-GWR)`` (the same map on interpolated cells)."""
+    env_kw = navigation_env_kwargs(cfg)
+    world = renderer.world
 
     def make_env(batch: int, start_mode: str, seed: int) -> EnvBase:
         common = {
@@ -150,47 +177,13 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
             "renderer": renderer,
             **env_kw,
         }
-        if cache is not None:
-            return CachedNavigationEnv(cache, gwr.n_nodes, world, **common)
-        env = NavigationEnv(world, **common)
-        return TransformedEnv(
-            env,
-            Compose(
-                EncoderTransform(pc_net, "pixels", "place_cells"),
-                MapTransform(gwr, "place_cells", "pc_node"),
-            ),
-        )
+        to_node = MapTransform(gwr, "place_cells", "pc_node")
+        if isinstance(place_cells, PoseCodeCache):
+            return TransformedEnv(CachedNavigationEnv(place_cells, world, **common), to_node)
+        encode = EncoderTransform(place_cells, "pixels", "place_cells")
+        return TransformedEnv(NavigationEnv(world, **common), Compose(encode, to_node))
 
-    cells = data["pc_cells"].float()
-    target_node = _target_node(renderer, pc_net, gwr, world.layout.target)
-    # input statistics over the states the agent visits: all free poses of the cache, else the
-    # exploration frames
-    states = cells if cache is None else cache.cells[cache.free].reshape(-1, cache.n_cells)
-    nodes = gwr(cells)
-    regions = node_regions(nodes, data["pc_pose"][:, :2].float(), gwr.n_nodes)
-    return {
-        "make_env": make_env,
-        "n_cells": int(cells.shape[-1]),
-        "n_nodes": int(gwr.n_nodes),
-        "node_cells": gwr.weights.detach().float().clone(),
-        "cell_stats": (states.mean(0), states.std(0)),
-        "world": world,
-        "centroid": regions["centroid"],
-        "edges": gwr.edges,
-        "cache": cache,
-        "target_node": target_node,
-    }
-
-
-@torch.no_grad()
-def _target_node(renderer, encoder, gwr, target) -> int:
-    """The PC-GWR node of the target position: the most frequent best-matching node of the
-    views from the target at the 8 compass headings (the node can depend on the heading)."""
-    dev = renderer.world.device
-    heading = torch.arange(len(COMPASS_NAMES), device=dev) * (2 * math.pi / len(COMPASS_NAMES))
-    pos = torch.tensor([float(target[0]), float(target[1])], device=dev).expand(len(heading), 2)
-    nodes = gwr(encoder(renderer.render(pos, heading)))
-    return int(torch.mode(nodes.cpu()).values)
+    return make_env
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:
@@ -227,10 +220,11 @@ def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
 
 
 def make_trainer(
-    cfg: DictConfig, agent: AgentConfig, setup: dict[str, Any], progress: bool
+    agent: AgentConfig, setup: dict[str, Any], device: str = "cpu", progress: bool = False
 ) -> NavigationTrainer:
     """The stage's :class:`NavigationTrainer` for ``agent`` on ``setup`` (from
-    :func:`navigation_setup`), with every ``agent.*`` rule the config sets."""
+    :func:`navigation_setup`: ``make_env``, ``n_cells``, ``n_nodes``, ``node_cells``,
+    ``cell_stats``, ``edges``), with every ``agent.*`` rule the config sets."""
     return NavigationTrainer(
         agent,
         setup["make_env"],
@@ -238,23 +232,62 @@ def make_trainer(
         setup["n_nodes"],
         setup["node_cells"],
         setup["cell_stats"],
-        cfg.device,
+        device,
         progress,
         smdp=agent.smdp,
         mask_current_node=agent.mask_current_node,
         timeout_ends_episode=agent.timeout_ends_episode,
         hindsight=agent.hindsight,
-        explore_repeat=agent.explore_repeat,
         action_repeat=agent.action_repeat,
         discount_unit=agent.discount_unit,
         option_unit=agent.option_unit,
         node_change_per=agent.node_change_per,
         no_return=agent.no_return,
-        no_hub_subgoals=agent.no_hub_subgoals,
         target_entry=agent.target_entry,
-        target_node=setup["target_node"] if agent.target_subgoal else None,
+        target_subgoal=agent.target_subgoal,
         subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
     )
+
+
+#: the final evaluation's settings: the chain and the starts
+FINAL_SETTINGS = (("live", "fixed"), ("live", "random"), ("cache", "fixed"), ("cache", "random"))
+
+
+def final_evaluation(
+    trainer: NavigationTrainer, setup: dict[str, Any], episodes: int, seed: int
+) -> dict[str, Any]:
+    """The trained agent's greedy episodes, ``episodes`` per setting: through the live chain
+    (rendered panorama -> place cells -> PC-GWR, at exact poses) from the fixed start (random
+    compass headings) and from random free starts, and the same starts (same ``seed``) through
+    the training env's pose-grid cache where there is one; the gap between cache and live in
+    success points. Robot 0's live fixed-start trajectory is Figure 10's."""
+    factories = {"live": setup["make_live_env"]}
+    if setup["cache"] is not None:
+        factories["cache"] = setup["make_env"]
+    rows, trajectory = {}, {}
+    for chain, start in FINAL_SETTINGS:
+        if chain not in factories:
+            continue
+        env = factories[chain](episodes, start, seed)
+        row = trainer.evaluate(env, seed=seed)
+        rows[f"{chain}_{start}"] = {k: row[k] for k in ("success", "reward", "length")}
+        if (chain, start) == ("live", "fixed"):
+            trajectory = trainer.last_trajectory
+        env.close()
+    success = {k: v["success"] for k, v in rows.items()}
+    gap = {
+        start: 100 * (success[f"cache_{start}"] - success[f"live_{start}"])
+        for start in ("fixed", "random")
+        if f"cache_{start}" in success
+    }
+    return {
+        "episodes": episodes,
+        "seed": seed,
+        "success": success,
+        "settings": rows,
+        "cache_minus_live_points": gap,
+        "trajectory": trajectory,
+    }
 
 
 def load_trained(
@@ -271,7 +304,7 @@ def load_trained(
     if ckpt is None:
         raise FileNotFoundError(f"no checkpoint under {folder}: train the agent first")
     setup = navigation_setup(cfg)
-    trainer = make_trainer(cfg, agent, setup, False)
+    trainer = make_trainer(agent, setup, cfg.device)
     trainer.load(ckpt)
     return trainer, setup, ckpt
 
@@ -279,7 +312,7 @@ def load_trained(
 def _navigate(
     cfg: DictConfig, agent: AgentConfig, setup: dict[str, Any], folder: Path, run_dir: Path
 ) -> dict[str, Any]:
-    trainer = make_trainer(cfg, agent, setup, cfg.progress)
+    trainer = make_trainer(agent, setup, cfg.device, cfg.progress)
     ckpt_dir = folder / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     link = run_dir / "checkpoints"
@@ -312,10 +345,15 @@ def _navigate(
     history = trainer.train(agent.episodes, ckpt_dir, on_eval)
     wall = time.perf_counter() - start
     atomic_write_text(run_dir / "learning_curve.csv", _csv(history))
+    final = final_evaluation(trainer, setup, agent.final_eval_episodes, agent.seed + 20_000)
+    log.info("final evaluation: %s", json.dumps(final["success"]))
     n_sub = setup["n_nodes"] if trainer.hierarchical else 0
     table2 = table2_row(
         history, n_sub, agent.convergence_tol, agent.convergence_window, agent.success_threshold
     )
+    table2["success_rate_evaluations"] = table2["success_rate"]
+    table2["success_rate"] = final["success"]["live_fixed"]  # Table 2: the live chain's
+    table2["success_rate_random_starts"] = final["success"]["live_random"]
     save_figure(
         figure9(
             history,
@@ -340,9 +378,9 @@ def _navigate(
         ),
     )
     atomic_write_text(run_dir / "table2.md", _table2_markdown(label, table2))
-    write_json(run_dir / "trajectory.json", trainer.last_trajectory)
+    write_json(run_dir / "trajectory.json", final["trajectory"])
     save_figure(
-        figure10(setup["world"], trainer.last_trajectory, setup["centroid"], setup["edges"]),
+        figure10(setup["world"], final["trajectory"], setup["centroid"], setup["edges"]),
         run_dir / "figure10.png",
     )
     new_steps, new_episodes = trainer.env_steps - start_steps, trainer.episodes - start_episodes
@@ -370,9 +408,11 @@ def _navigate(
         "encoding": agent.encoding,
         "resumed_from": None if resumed_from is None else str(resumed_from),
         "subgoals": setup["n_nodes"],
-        "target_node": setup["target_node"] + 1,  # numbered from 1 as in Tables 1 and Figure 10
+        # learned from experience, numbered from 1 as in Tables 1 and Figure 10 (null: unknown)
+        "target_node": None if trainer.target_node is None else trainer.target_node + 1,
         "table2": table2,
-        "final_eval": history[-1] if history else None,
+        "final_evaluation": final,
+        "last_training_eval": history[-1] if history else None,
         "table1_episodes": [c["episode"] for c in columns],
         "throughput": throughput,
         "figures": ["figure9.png", "figure10.png"],
