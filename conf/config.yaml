@@ -40,11 +40,10 @@ camera:
 
 # the navigation task (Section 5.4.1)
 env:
-  batch_size: 1             # robots simulated in parallel
   step_size: 0.2            # distance moved per compass action
-  body_radius: 0.5          # closer than this to a wall or obstacle is a collision
+  body_radius: 0.5          # closer than this to a wall or obstacle is a collision (the start
+                            # and target must lie farther than this from every wall)
   max_steps: 1000           # episode length limit
-  start_mode: random        # random (training) or fixed (the layout's start: evaluation)
   target_radius: 2.0        # the target counts as reached within this distance
   goal_reward: 2.0          # extrinsic reward at the target (ends the episode)
   collision_reward: -1.0    # extrinsic reward on collision (ends the episode)

@@ -45,7 +45,11 @@ def compose_config(overrides: list[str]) -> DictConfig:
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
 def main(cfg: DictConfig) -> dict:
-    """Run ``cfg.stage`` and return its summary (also written as JSON in the run folder)."""
+    """Check every setting (:func:`navhrl.validation.validate_config`), then run ``cfg.stage``
+    and return its summary (also written as JSON in the run folder)."""
+    from navhrl.validation import validate_config
+
+    validate_config(cfg)
     from navhrl.pipeline import run_stage
 
     return run_stage(cfg)

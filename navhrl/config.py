@@ -29,6 +29,7 @@ __all__ = [
     "MapConfig",
     "NavhrlConfig",
     "WorldConfig",
+    "layout_fields",
     "layout_from_config",
     "register_configs",
 ]
@@ -60,11 +61,9 @@ class CameraConfig:
 
 @dataclass
 class EnvConfig:
-    batch_size: int = 1
     step_size: float = 0.2
     body_radius: float = 0.5
     max_steps: int = 1000
-    start_mode: str = "random"
     target_radius: float = 2.0
     goal_reward: float = 2.0
     collision_reward: float = -1.0
@@ -252,9 +251,10 @@ class NavhrlConfig:
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
 
-def layout_from_config(cfg: Any) -> Layout:
-    """A :class:`Layout` from a ``world`` config: a registered layout, with any geometry field
-    that is set overriding it (``layout: custom`` needs at least ``boundary``)."""
+def layout_fields(cfg: Any) -> dict[str, Any]:
+    """The geometry a ``world`` config describes (keyword fields of :meth:`Layout.from_config`):
+    a registered layout, with any geometry field that is set overriding it (``layout: custom``
+    needs at least ``boundary``)."""
     fields = ("boundary", "walls", "boxes", "start", "target")
     given = {k: cfg[k] for k in fields if cfg.get(k) is not None}
     if cfg.layout in LAYOUTS:
@@ -276,7 +276,12 @@ def layout_from_config(cfg: Any) -> Layout:
             f"unknown world layout {cfg.layout!r}; known layouts: {sorted(LAYOUTS)} or 'custom'"
         )
     merged.update({k: list(v) if not isinstance(v, tuple) else v for k, v in given.items()})
-    return Layout.from_config(merged)
+    return merged
+
+
+def layout_from_config(cfg: Any) -> Layout:
+    """A :class:`Layout` from a ``world`` config (:func:`layout_fields`)."""
+    return Layout.from_config(layout_fields(cfg))
 
 
 def register_configs() -> None:

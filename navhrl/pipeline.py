@@ -23,6 +23,7 @@ from navhrl.stages.explore import explore_stage
 from navhrl.stages.maps import maps_stage
 from navhrl.stages.navigate import navigate_stage
 from navhrl.tracking import Tracker, log_metrics, log_summary, sweep_group, tracking
+from navhrl.validation import validate_config
 
 __all__ = ["STAGES", "run_stage", "run_pipeline", "baseline_config"]
 
@@ -37,14 +38,15 @@ def report_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
 
 
 def run_pipeline(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
-    """Stage ``all``: every stage in order, in sub-folders of ``run_dir``, then the report."""
-    summaries: dict[str, Any] = {}
-    for name in ("explore", "cells", "maps"):
-        summaries[name] = _timed(name, STAGES[name], cfg, run_dir / name)
+    """Stage ``all``: every stage in order, in sub-folders of ``run_dir``, then the report
+    (the baseline agent's settings are checked before the first stage runs)."""
     agents = [cfg]
     baseline = baseline_config(cfg)
     if baseline is not None:
-        agents.append(baseline)
+        agents.append(validate_config(baseline))
+    summaries: dict[str, Any] = {}
+    for name in ("explore", "cells", "maps"):
+        summaries[name] = _timed(name, STAGES[name], cfg, run_dir / name)
     for agent_cfg in agents:
         name = f"navigate-{agent_cfg.agent.kind}"
         summaries[name] = _timed(name, navigate_stage, agent_cfg, run_dir / name)

@@ -22,6 +22,7 @@ import html
 import io
 import json
 import math
+import re
 import shutil
 import statistics
 from collections.abc import Sequence
@@ -61,10 +62,12 @@ def _read_curve(path: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def _paradigm_order(name: str) -> tuple[int, int]:
-    if name.startswith("HRL-"):
-        return 0, int(name.split("-", 1)[1])
-    return 1, 0
+def _paradigm_order(name: str) -> tuple[int, int, str]:
+    """HRL-<n> by subgoals, then any other name (the baseline) in alphabetical order."""
+    number = name.split("-", 1)[1] if name.startswith("HRL-") else ""
+    if number.isdigit():
+        return 0, int(number), name
+    return 1, 0, name
 
 
 def find_runs(folders: Sequence[str | Path]) -> dict[str, list[dict[str, Any]]]:
@@ -181,10 +184,29 @@ def _table2_cells(row: dict[str, Any]) -> list[str]:
     ]
 
 
-def table2_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| " + " | ".join(TABLE2_HEADER) + " |", "|" + "---|" * len(TABLE2_HEADER)]
-    lines += ["| " + " | ".join(_table2_cells(r)) + " |" for r in rows]
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]|])")
+
+
+def _md(value: Any) -> str:
+    """``value`` as literal markdown text: HTML characters as entities, markdown punctuation
+    backslash-escaped, line breaks as spaces (a value from a run's files never becomes markup)."""
+    text = html.escape(str(value), quote=False)
+    return _MD_SPECIAL.sub(r"\\\1", " ".join(text.splitlines()))
+
+
+def _h(value: Any) -> str:
+    """``value`` as literal HTML text (also safe in a quoted attribute)."""
+    return html.escape(str(value), quote=True)
+
+
+def _markdown_table(header: Sequence[Any], rows: list[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(_md(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_md(c) for c in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
+
+
+def table2_markdown(rows: list[dict[str, Any]]) -> str:
+    return _markdown_table(TABLE2_HEADER, [_table2_cells(r) for r in rows])
 
 
 def table2_csv(rows: list[dict[str, Any]]) -> str:
@@ -319,10 +341,8 @@ def _stage_metrics(runs: dict[str, list[dict[str, Any]]]) -> list[tuple[str, str
 
 
 def _html_table(header: Sequence[str], rows: list[list[str]]) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows
-    )
+    head = "".join(f"<th>{_h(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{_h(c)}</td>" for c in row) + "</tr>" for row in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
@@ -351,12 +371,13 @@ def _markdown_page(nav, rows, files, table1, t1, metrics, sources) -> str:
     if "figure9.png" in files:
         md += ["## Figure 9", "", "![Figure 9](figure9.png)", ""]
     if table1:
-        md += [f"## Table 1 ({t1['paradigm']}, seed {t1.get('seed')})", "", table1, ""]
+        heading = f"## Table 1 ({_md(t1['paradigm'])}, seed {_md(t1.get('seed'))})"
+        md += [heading, "", _markdown_table(*_markdown_table_to_rows(table1)), ""]
     if metrics:
-        md += ["## Cells and maps", ""] + [f"- **{k}**: {v}" for k, v in metrics] + [""]
+        md += ["## Cells and maps", ""] + [f"- **{_md(k)}**: {_md(v)}" for k, v in metrics] + [""]
     for name, caption in files.items():
         if name != "figure9.png":
-            md += [f"### {caption}", "", f"![{caption}]({name})", ""]
+            md += [f"### {_md(caption)}", "", f"![{_md(caption)}]({_md(name)})", ""]
 
     return "\n".join(md)
 
@@ -379,20 +400,20 @@ def _html_page(nav, rows, files, table1, t1, metrics, sources) -> str:
     if table1:
         header, body = _markdown_table_to_rows(table1)
         parts += [
-            f"<h2>Table 1 ({html.escape(t1['paradigm'])}, seed {t1.get('seed')})</h2>",
+            f"<h2>Table 1 ({_h(t1['paradigm'])}, seed {_h(t1.get('seed'))})</h2>",
             _html_table(header, body),
         ]
     if metrics:
         parts.append("<h2>Cells and maps</h2><ul>")
-        parts += [f"<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>" for k, v in metrics]
+        parts += [f"<li><b>{_h(k)}</b>: {_h(v)}</li>" for k, v in metrics]
         parts.append("</ul>")
     for name, caption in files.items():
         parts.append(
-            f"<figure><img src='{name}' alt='{html.escape(caption)}'>"
-            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+            f"<figure><img src='{_h(name)}' alt='{_h(caption)}'>"
+            f"<figcaption>{_h(caption)}</figcaption></figure>"
         )
     parts.append("<h2>Sources</h2><ul>")
-    parts += [f"<li><code>{html.escape(s)}</code></li>" for s in sources]
+    parts += [f"<li><code>{_h(s)}</code></li>" for s in sources]
     parts.append("</ul></body></html>")
     return "\n".join(parts)
 

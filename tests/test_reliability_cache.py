@@ -89,3 +89,35 @@ def test_memmap_reader_checks_sizes_of_nested_keys(tmp_path) -> None:
     (tmp_path / "m" / "next" / "obs.memmap").write_bytes(b"")
     with pytest.raises(DamagedFileError, match=r"next/obs\.memmap has 0 bytes, expected 40"):
         read_memmap_tensordict(tmp_path / "m", "advice")
+
+
+# ------------------------------------------------------------------ the stages
+def _smash_payload(path) -> None:
+    """Overwrite the last 4 KiB (tensor payload) with 0xff bytes, the header intact: NaN."""
+    size = path.stat().st_size
+    with open(path, "r+b") as f:
+        f.seek(max(size - 4096, size // 2))
+        f.write(b"\xff" * (size - f.tell()))
+
+
+def test_damaged_cell_network_and_map_data_fail_their_own_stage(tmp_path) -> None:
+    from navhrl.cli import compose_config
+    from navhrl.stages.cells import cells_stage, trained_encoders
+    from navhrl.stages.maps import trained_maps
+
+    cfg = compose_config(
+        ["debug=smoke", f"paths.cache_dir={tmp_path / 'cache'}", "encoder.baseline=false"]
+    )
+    _, _, maps_dir = trained_maps(cfg)
+    _, _, enc_dir = trained_encoders(cfg)
+    data = maps_dir / "map_data.safetensors"
+    os.truncate(data, data.stat().st_size // 2)
+    with pytest.raises(DamagedFileError, match=r"map_data\.safetensors is corrupt.*delete"):
+        trained_maps(cfg)
+    net = enc_dir / "place_cells.safetensors"
+    _smash_payload(net)
+    run = tmp_path / "run"
+    run.mkdir()
+    with pytest.raises(DamagedFileError, match=r"place_cells\.safetensors is corrupt"):
+        cells_stage(cfg, run)
+    assert not (run / "summary.json").exists()

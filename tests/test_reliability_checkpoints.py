@@ -180,7 +180,9 @@ def test_nan_weights_without_a_digest_are_rejected(tmp_path) -> None:
     state = {k: torch.full_like(v, float("nan")) for k, v in _net().state_dict().items()}
     path = tmp_path / "hd_cells.safetensors"
     save_file(state, str(path), metadata={"navhrl": json.dumps({"kind": "hd_cells"})})
-    with pytest.raises(ValueError, match=r"hd_cells\.safetensors holds 16 NaN or infinite values in '0\.bias'"):
+    with pytest.raises(
+        ValueError, match=r"hd_cells\.safetensors holds 16 NaN or infinite values in '0\.bias'"
+    ):
         load_module(_net(), path)
     fine = save_module(_net(), tmp_path / "fine.safetensors", {"kind": "hd_cells"})
     assert torch.equal(load_module(_net(), fine)[0].weight, _net()[0].weight)

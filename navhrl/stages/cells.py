@@ -148,6 +148,7 @@ def _trained_encoders(
         )
         start = time.perf_counter()
         net.fit(seqs)
+        _check_trained(net, name, path)
         seconds = time.perf_counter() - start
         timings[name] = {
             "frames": n_frames,
@@ -164,6 +165,18 @@ def _trained_encoders(
             path,
         )
     return nets, timings
+
+
+def _check_trained(net: HierarchicalSFA, name: str, path: Path) -> None:
+    """A network that trained to NaN or infinite weights fails here, before it is saved."""
+    for key, value in net.state_dict().items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point():
+            bad = int((~torch.isfinite(value)).sum())
+            if bad:
+                raise ValueError(
+                    f"the {name} network trained to {bad} NaN or infinite values in {key!r}; "
+                    f"it was not saved to {path}: check the exploration frames and encoder.*"
+                )
 
 
 def cells_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:

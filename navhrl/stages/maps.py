@@ -11,11 +11,10 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from safetensors.torch import load_file, save_file
 
 from navhrl.cell_analysis import encode_frames, pose_grid, probe
-from navhrl.checkpoints import load_module, save_module
-from navhrl.io import cache_lock, write_json
+from navhrl.checkpoints import check_finite, load_module, save_module
+from navhrl.io import cache_lock, load_tensors, save_tensors, write_json
 from navhrl.map_analysis import (
     edge_geometry,
     localization_error,
@@ -67,8 +66,7 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
         raise ValueError(f"map.hd_frames must be one of {HD_FRAMES}, got {cfg.map.hd_frames!r}")
     pc_path = folder / "map_data.safetensors"
     hd_path = folder / f"map_data{hd_variant(cfg, ('encoder',))}.safetensors"
-    pc = load_file(str(pc_path)) if pc_path.is_file() else {}
-    hd = load_file(str(hd_path)) if hd_path.is_file() else {}
+    pc, hd = _stored(pc_path), _stored(hd_path)
     data = {k: pc[k] for k in PC_DATA if k in pc} | {k: hd[k] for k in HD_DATA if k in hd}
     if len(data) == len(PC_DATA) + len(HD_DATA):
         return data
@@ -86,13 +84,21 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
         data |= {"hd_cells": hd_cells, "hd_pose": hd_pose}
     folder.mkdir(parents=True, exist_ok=True)
     for path, keys in ((pc_path, PC_DATA), (hd_path, HD_DATA)):  # may be one file: two writes
-        stored = load_file(str(path)) if path.is_file() else {}
+        stored = _stored(path)
         if any(k not in stored for k in keys):
-            tmp = path.with_name(f".{path.name}.tmp")
-            merged = stored | {k: data[k].contiguous() for k in keys}
-            save_file(merged, str(tmp))
-            tmp.replace(path)
+            save_tensors(path, stored | {k: data[k].contiguous() for k in keys})
     return data
+
+
+def _stored(path: Path) -> dict[str, torch.Tensor]:
+    """The cell activities cached in ``path`` (verified against the digest recorded when they
+    were written, and finite), or ``{}`` when there is no such file."""
+    if not path.is_file():
+        return {}
+    advice = f"delete {path} to encode the exploration again"
+    tensors, _ = load_tensors(path, advice)
+    check_finite(tensors, path, advice)
+    return tensors
 
 
 def gwr_constants(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:

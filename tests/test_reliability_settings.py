@@ -1,0 +1,112 @@
+"""Every bad setting is rejected at start-up, before any stage runs, with the key, the value and
+what is allowed (issue 21)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from navhrl.cli import compose_config
+from navhrl.config import EnvConfig
+from navhrl.validation import ConfigError, validate_config
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["debug=smoke"],
+        ["experiment=paper"],
+        ["agent=ddqn"],
+        ["agent=paper"],
+        ["experiment=paper_comparison"],
+        ["experiment=laptop_comparison"],
+        ["world=l_room"],
+        ["world=t_maze"],
+        ["world=rectangle"],
+        ["world.start=[0.6,6]"],
+        [
+            "world.layout=custom",
+            "world.boundary=[[0,0],[30,0],[30,30],[0,30]]",
+            "world.boxes=[[10,10,15,15]]",
+            "world.target=[25,25]",
+        ],
+    ],
+)
+def test_good_settings_pass(overrides) -> None:
+    validate_config(compose_config(overrides))
+
+
+BAD = [
+    (["+agent.typo=1"], "agent.typo", "not a setting of agent"),
+    (["+agent.high.lrr=1"], "agent.high.lrr", "did you mean 'lr'"),
+    (["+env.batch_size=1"], "env.batch_size", "not a setting of env"),
+    (["agent.episodes=-5"], "agent.episodes=-5", "an integer >= 0"),
+    (["agent.checkpoint_every=0"], "agent.checkpoint_every=0", "an integer >= 1"),
+    (["agent.eval_every=0"], "agent.eval_every=0", "an integer >= 1"),
+    (["agent.eval_episodes=0"], "agent.eval_episodes=0", "an integer >= 1"),
+    (["agent.gamma=0"], "agent.gamma=0.0", r"a number in \(0, 1\]"),
+    (["agent.gamma=1.5"], "agent.gamma=1.5", r"a number in \(0, 1\]"),
+    (["agent.loss_function=foo"], "agent.loss_function='foo'", "one of 'l2', 'smooth_l1', 'l1'"),
+    (["agent.low.batch_size=9000"], "agent.low.batch_size=9000", "at most agent.low.buffer_size"),
+    (["map.nodes=1"], "map.nodes=1", "an integer >= 2"),
+    (["env.body_radius=0"], "env.body_radius=0.0", "a number > 0"),
+    (["stage=train"], "stage='train'", "one of 'all', 'explore'"),
+    (["device=tpu"], "device='tpu'", "cpu, cuda"),
+    (["explore.turning_frames=3"], "explore.turning_frames=3", "at least 33 frames"),
+    (["debug=smoke", "explore.forward_frames=5"], "explore.forward_frames=5", "at least 9 frames"),
+    (["explore.random_walk_frames=0"], "explore.random_walk_frames=0", "baseline network"),
+    (["world.start=[0.3,6]"], r"world.start=\[0.3, 6.0\]", "farther than env.body_radius=0.5"),
+    (["world.start=[20,20]"], r"world.start=\[20.0, 20.0\]", "inside the obstacle"),
+    (["world.target=[70,20]"], r"world.target=\[70.0, 20.0\]", "inside the arena"),
+    (["world.start=[6,6,6]"], "world.start", r"a position \[x, y\]"),
+    (
+        ["world.layout=custom", "world.boundary=[[0,0],[30,0],[30,30],[0,30]]", "world.boxes=[]"],
+        r"world.target=\[54.0, 34.0\]",
+        "inside the arena",
+    ),
+]
+
+
+@pytest.mark.parametrize(("overrides", "key", "allowed"), BAD, ids=[b[1] for b in BAD])
+def test_bad_setting_is_named_with_what_is_allowed(overrides, key, allowed) -> None:
+    cfg = compose_config(overrides)
+    with pytest.raises(ConfigError, match=rf"^{key}.* is not allowed: .*{allowed}"):
+        validate_config(cfg)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
+def test_cuda_without_cuda_is_a_clear_error() -> None:
+    with pytest.raises(ConfigError, match="device='cuda' is not allowed: cpu: this machine has no"):
+        validate_config(compose_config(["device=cuda"]))
+
+
+def test_dead_env_keys_are_gone() -> None:
+    cfg = compose_config([])
+    assert "batch_size" not in cfg.env and "start_mode" not in cfg.env
+    assert not {"batch_size", "start_mode"} & set(EnvConfig.__dataclass_fields__)
+
+
+def test_the_app_fails_before_any_stage_runs(tmp_path) -> None:
+    cache, run = tmp_path / "cache", tmp_path / "run"
+    args = [
+        sys.executable,
+        "-m",
+        "navhrl.cli",
+        "+agent.typo=1",
+        "threads=1",
+        f"paths.cache_dir={cache}",
+        f"hydra.run.dir={run}",
+        "tracking=disabled",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode != 0
+    assert "agent.typo=1 is not allowed: not a setting of agent" in out.stderr
+    assert not cache.exists()  # no stage ran: nothing cached
+    made = {p.name for p in run.iterdir()} if run.exists() else set()
+    assert not made & {"explore", "cells", "maps", "summary.json", "pipeline.json"}
