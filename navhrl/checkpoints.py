@@ -50,6 +50,7 @@ __all__ = [
     "latest_checkpoint",
     "verify_checkpoint",
     "NoIntactCheckpointError",
+    "CheckpointConflictError",
     "POINTER",
     "STATE",
 ]
@@ -145,6 +146,10 @@ class NoIntactCheckpointError(DamagedFileError):
     """Checkpoints exist under a folder, but none of them is intact."""
 
 
+class CheckpointConflictError(DamagedFileError):
+    """Writing a checkpoint would replace an intact later one."""
+
+
 def _episodes(name: str) -> int:
     return int(name.split("-", 1)[1])
 
@@ -165,9 +170,12 @@ def write_checkpoint(
 ) -> Path:
     """Write checkpoint ``folder/ep-<episodes>``: ``write(tmp)`` fills a temporary folder, its
     manifest is recorded, the folder is renamed into place and ``latest.json`` pointed at it;
-    then all but the newest ``keep`` checkpoints are removed (the one just written is kept)."""
+    then all but the newest ``keep`` checkpoints are removed (the one just written is kept).
+    An intact checkpoint of more episodes in ``folder`` raises
+    :class:`CheckpointConflictError` first: a finished run is never overwritten."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    _refuse_to_overwrite(folder, int(episodes))
     for stale in folder.glob(".ep-*.tmp-*"):
         shutil.rmtree(stale, ignore_errors=True)
     name = f"ep-{int(episodes):07d}"
@@ -185,6 +193,23 @@ def write_checkpoint(
     for p in older[max(0, keep - 1) :]:
         shutil.rmtree(p, ignore_errors=True)
     return path
+
+
+def _refuse_to_overwrite(folder: Path, episodes: int) -> None:
+    """A run that starts over in a folder holding an intact later checkpoint (another run's, or
+    a finished one) would replace it: refused before anything is written."""
+    for path in _checkpoint_dirs(folder):
+        if _episodes(path.name) <= episodes:
+            break
+        try:
+            verify_checkpoint(path)
+        except DamagedFileError:
+            continue
+        raise CheckpointConflictError(
+            path,
+            f"holds a later run ({_episodes(path.name)} episodes) than this one ({episodes})",
+            "resume from it (agent.resume=true) or move the folder away to train from the start",
+        )
 
 
 def _replace_dir(src: Path, dst: Path) -> None:

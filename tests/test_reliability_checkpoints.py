@@ -15,6 +15,7 @@ from safetensors.torch import save_file
 from torch import nn
 
 from navhrl.checkpoints import (
+    CheckpointConflictError,
     NoIntactCheckpointError,
     latest_checkpoint,
     load_module,
@@ -280,3 +281,14 @@ def test_trainer_resumes_from_the_intact_checkpoint(tmp_path) -> None:
     assert resumed.episodes == int(older.name.split("-")[1])
     with pytest.raises(DamagedFileError, match=r"buffer_low\.safetensors has 0 bytes"):
         _trainer().load(newest)
+
+
+def test_a_fresh_run_never_overwrites_a_later_intact_checkpoint(tmp_path) -> None:
+    _two_checkpoints(tmp_path)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    with pytest.raises(CheckpointConflictError, match=r"ep-0000012 holds a later run \(12"):
+        write_checkpoint(tmp_path, 0, lambda p: _state_file(p / "state.safetensors"))
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    os.truncate(tmp_path / "ep-0000012" / "state.safetensors", 10)  # damaged: may be replaced
+    write_checkpoint(tmp_path, 12, lambda p: _state_file(p / "state.safetensors"))
+    assert latest_checkpoint(tmp_path) == tmp_path / "ep-0000012"
