@@ -90,21 +90,26 @@ def table2_row(
     min_success: float = 0.9,
 ) -> dict[str, Any]:
     """Table 2's columns for one run: subgoal number, convergence episode, final reward (the
-    plateau), average trajectory length and success rate over the last ``window`` evaluations."""
+    plateau), average trajectory length and success rate over the last ``window`` evaluations,
+    and the stability of a converged run: its evaluations from the convergence episode on and
+    how many of them fell below ``min_success``."""
     episodes = [r["episode"] for r in history]
     rewards = [r["reward"] for r in history]
     success = [r["success"] for r in history]
     w = max(1, min(window, len(history)))
     last = history[-w:]
+    conv = convergence_episode(episodes, rewards, success, tol, window, min_success)
+    after = [s for e, s in zip(episodes, success, strict=True) if conv is not None and e >= conv]
     return {
         "subgoals": n_subgoals,
         "episodes": episodes[-1] if episodes else 0,
-        "convergence_episode": convergence_episode(
-            episodes, rewards, success, tol, window, min_success
-        ),
+        "convergence_episode": conv,
         "final_reward": sum(r["reward"] for r in last) / w,
         "avg_trajectory_length": sum(r["length"] for r in last) / w,
         "success_rate": sum(r["success"] for r in last) / w,
+        # evaluations from the convergence episode on, and how many fell below min_success
+        "evaluations_after_convergence": len(after),
+        "fallbacks_after_convergence": sum(s < min_success for s in after),
     }
 
 

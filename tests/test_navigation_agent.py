@@ -9,12 +9,14 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs.transforms import Transform
 
 from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.collectors.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 from navhrl.envs import World
 from navhrl.losses.ddqn import DoubleDQN
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
+from navhrl.stages.navigate import make_trainer
 from tests.nav_worlds import CORRIDOR, coordinate_cache, env_factory, small_agent
 
 GAMMA = 0.9
@@ -694,3 +696,64 @@ def test_option_tracker_loads_states_from_before_the_last_node_and_decisions() -
     assert tracker.decisions.tolist() == [0, 0]  # ... or before the decision count
     with pytest.raises(KeyError, match="OptionTracker state has no 'steps'"):
         tracker.load_state_dict({k: v for k, v in state.items() if k != "steps"})
+
+
+class _ScrambledPose(Transform):
+    """Replaces what the env reports of the true pose (``pose``, ``at_target``) by noise from
+    its own generator: an agent that never reads them cannot tell."""
+
+    def __init__(self) -> None:
+        super().__init__(in_keys=["pose", "at_target"], out_keys=["pose", "at_target"])
+        self.gen = torch.Generator().manual_seed(123)
+
+    def _apply_transform(self, value: torch.Tensor) -> torch.Tensor:
+        noise = torch.rand(value.shape, generator=self.gen) * 50
+        return noise > 25 if value.dtype == torch.bool else noise
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._call(tensordict_reset)
+
+
+def test_nothing_pose_derived_reaches_the_agent(corridor) -> None:
+    """The default recipe (learned target node, hindsight, action repeat, neighbour subgoals)
+    trained with the env's ``pose`` and ``at_target`` replaced by noise learns exactly the same:
+    the same evaluations, losses, memories and learned target node. Only the recorded
+    trajectory (Figure 10's poses) differs."""
+    world, cache = corridor
+    chain = torch.tensor([[0, 1], [1, 2], [2, 3]])
+
+    def run(scramble: bool) -> NavigationTrainer:
+        make = env_factory(cache, 4, world, step_size=0.5, target_radius=0.6, max_steps=80)
+
+        def make_env(batch, start_mode, seed):
+            env = make(batch, start_mode, seed)
+            if scramble:
+                env.append_transform(_ScrambledPose())
+            return env
+
+        agent = small_agent("hrl", episodes=30, envs=4, eval_every=10, eval_episodes=3)
+        setup = {
+            "make_env": make_env,
+            "n_cells": cache.n_cells,
+            "n_nodes": 4,
+            "node_cells": cache.cells[::6, 4, 0],
+            "cell_stats": None,
+            "edges": chain,
+        }
+        trainer = make_trainer(agent, setup)
+        trainer.train()
+        return trainer
+
+    plain, scrambled = run(False), run(True)
+    assert plain.target_subgoal and plain.action_repeat == 8 and plain.hindsight == 1
+    assert int(plain.goal_visits.sum()) > 0, "no training episode reached the target"
+    assert torch.equal(plain.goal_visits, scrambled.goal_visits)
+    assert len(plain.history) == len(scrambled.history) >= 3
+    for a, b in zip(plain.history, scrambled.history, strict=True):
+        for key in ("episode", "env_steps", "reward", "success", "length", "loss_low"):
+            assert a[key] == b[key] or (a[key] != a[key] and b[key] != b[key]), key
+    for level in ("low", "high"):
+        x, y = getattr(plain, level).buffer, getattr(scrambled, level).buffer
+        assert len(x) == len(y) > 0
+        assert (x[: len(x)] == y[: len(y)]).all()
+    assert plain.last_trajectory["pose"] != scrambled.last_trajectory["pose"]

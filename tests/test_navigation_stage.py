@@ -105,6 +105,10 @@ def test_convergence_episode_definition() -> None:
     row = table2_row(history, 14, window=3)
     assert row["convergence_episode"] == 200 and row["subgoals"] == 14
     assert abs(row["final_reward"] - 1.65) < 1e-9 and row["avg_trajectory_length"] == 500.0
+    assert (row["evaluations_after_convergence"], row["fallbacks_after_convergence"]) == (4, 0)
+    history[3]["success"] = 0.75  # a converged run that falls back once (reward still in band)
+    row = table2_row(history, 14, window=3)
+    assert (row["evaluations_after_convergence"], row["fallbacks_after_convergence"]) == (4, 1)
 
 
 def test_node_mean_cells_is_the_mean_of_the_frames_each_node_wins() -> None:
