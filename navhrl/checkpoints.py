@@ -228,7 +228,7 @@ def verify_checkpoint(path: str | Path) -> Path:
     path = Path(path)
     advice = f"delete {path} to resume from an earlier checkpoint"
     if not path.is_dir():
-        raise DamagedFileError(path, "is missing", advice)
+        raise DamagedFileError(path, "is missing", "")
     if (path / MANIFEST).is_file():
         entries = verify_manifest(path, advice)
         if STATE not in entries:
