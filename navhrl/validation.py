@@ -352,6 +352,29 @@ def _check_dataset_sizes(cfg: DictConfig) -> None:
             raise ConfigError(f"explore.{split}_frames", frames, allowed)
 
 
+def _check_encoder(cfg: DictConfig) -> None:
+    """The encoder's layers fit the camera image (an untrained network is built: no weights)."""
+    from navhrl.stages.cells import make_encoder
+
+    layers = _select(cfg, "encoder.layers")
+    shape = (int(cfg.camera.height), int(cfg.camera.width), 3)
+    try:
+        make_encoder(cfg.encoder, int(cfg.encoder.place_cells), shape)
+    except (ValueError, TypeError, KeyError) as err:
+        raise ConfigError("encoder.layers", layers, str(err)) from None
+
+
+def _check_hd_gwr(cfg: DictConfig) -> None:
+    """``map.hd_gwr`` changes only constants that ``map.gwr`` has."""
+    override, base = _select(cfg, "map.hd_gwr"), _select(cfg, "map.gwr")
+    if not isinstance(override, DictConfig) or not isinstance(base, DictConfig):
+        return
+    for key in override:
+        if key not in base:
+            allowed = f"a constant of map.gwr: {', '.join(str(k) for k in base)}"
+            raise ConfigError(f"map.hd_gwr.{key}", override[key], allowed)
+
+
 def validate_config(cfg: DictConfig) -> DictConfig:
     """Check every setting of a composed ``navhrl`` config; returns it unchanged, or raises
     :class:`ConfigError` naming the first bad key, its value and what is allowed."""
@@ -360,5 +383,7 @@ def validate_config(cfg: DictConfig) -> DictConfig:
     _check_relations(cfg)
     _check_device(cfg.device)
     _check_world(cfg)
+    _check_hd_gwr(cfg)
+    _check_encoder(cfg)
     _check_dataset_sizes(cfg)
     return cfg

@@ -23,6 +23,9 @@ from navhrl.validation import ConfigError, validate_config
         ["experiment=paper"],
         ["agent=ddqn"],
         ["agent=paper"],
+        ["paradigm=hrl6"],
+        ["paradigm=hrl30"],
+        ["paradigm=ddqn"],
         ["experiment=paper_comparison"],
         ["experiment=laptop_comparison"],
         ["world=l_room"],
@@ -64,6 +67,8 @@ BAD = [
     (["world.start=[20,20]"], r"world.start=\[20.0, 20.0\]", "inside the obstacle"),
     (["world.target=[70,20]"], r"world.target=\[70.0, 20.0\]", "inside the arena"),
     (["world.start=[6,6,6]"], "world.start", r"a position \[x, y\]"),
+    (["+map.hd_gwr.h_TT=0.2"], "map.hd_gwr.h_TT=0.2", "a constant of map.gwr: h_T"),
+    (["encoder.layers.0.grid=[60,9]"], "encoder.layers", "LayerSpec|grid|field"),
     (
         ["world.layout=custom", "world.boundary=[[0,0],[30,0],[30,30],[0,30]]", "world.boxes=[]"],
         r"world.target=\[54.0, 34.0\]",
