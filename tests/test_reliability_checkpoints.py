@@ -292,3 +292,35 @@ def test_a_fresh_run_never_overwrites_a_later_intact_checkpoint(tmp_path) -> Non
     os.truncate(tmp_path / "ep-0000012" / "state.safetensors", 10)  # damaged: may be replaced
     write_checkpoint(tmp_path, 12, lambda p: _state_file(p / "state.safetensors"))
     assert latest_checkpoint(tmp_path) == tmp_path / "ep-0000012"
+
+
+def _save_like_older_navhrl(trainer: NavigationTrainer, folder: Path) -> Path:
+    """A checkpoint as navhrl wrote them before manifests: TorchRL ``dumps`` folders (with
+    ``prefetch.pkl``), no manifest."""
+    path = folder / f"ep-{trainer.episodes:07d}"
+    path.mkdir(parents=True)
+    for name, learner in (("buffer_low", trainer.low), ("buffer_high", trainer.high)):
+        learner.buffer.dumps(path / name)
+    save_tree(path / "state.safetensors", trainer.state_dict())
+    (folder / "latest.json").write_text(json.dumps({"dir": path.name}))
+    return path
+
+
+def test_older_checkpoints_resume_the_same_run(tmp_path) -> None:
+    trainer = _trainer()
+    trainer.train(8, None)
+    old = _save_like_older_navhrl(trainer, tmp_path)
+    assert latest_checkpoint(tmp_path) == old
+    probe = _trainer().load(old)
+    for a, b in ((trainer.low, probe.low), (trainer.high, probe.high)):
+        assert (a.buffer[: len(a.buffer)] == b.buffer[: len(b.buffer)]).all()
+        assert a.buffer.writer.state_dict() == b.buffer.writer.state_dict()
+        assert torch.equal(a.buffer.state_dict()["_rng"][0], b.buffer.state_dict()["_rng"][0])
+    trainer.train(12, None)
+    resumed = _trainer().load(old)  # after the reference run: loading sets the global RNG
+    resumed.train(12, None)
+    assert json.dumps(resumed.history) == json.dumps(trainer.history)  # NaN == NaN as text
+    assert resumed.low.updates == trainer.low.updates > 0
+    os.truncate(old / "buffer_low" / "storage" / "place_cells.memmap", 0)
+    with pytest.raises(NoIntactCheckpointError, match=r"place_cells\.memmap has 0 bytes"):
+        latest_checkpoint(tmp_path)
