@@ -176,7 +176,7 @@ def write_checkpoint(
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     _refuse_to_overwrite(folder, int(episodes))
-    for stale in folder.glob(".ep-*.tmp-*"):
+    for stale in (*folder.glob(".ep-*.tmp-*"), *folder.glob(".ep-*.old-*")):  # interrupted
         shutil.rmtree(stale, ignore_errors=True)
     name = f"ep-{int(episodes):07d}"
     path, tmp = folder / name, folder / f".{name}.tmp-{os.getpid()}"
