@@ -61,6 +61,20 @@ class EncoderTransform(Transform):
     def _reset(self, tensordict, tensordict_reset):
         return self._call(tensordict_reset)
 
+    def _step(self, tensordict, next_tensordict):
+        """A partial step (TorchRL's ``"_step"`` mask) encodes only the robots that moved; the
+        others get zeros (nobody reads them)."""
+        moved = tensordict.get("_step", None)
+        if moved is None or bool(moved.all()):
+            return self._call(next_tensordict)
+        moved = moved.reshape(next_tensordict.batch_size)
+        obs = next_tensordict.get(self.in_keys[0])
+        out = torch.zeros(*moved.shape, self.out_dim, dtype=torch.float32, device=obs.device)
+        if bool(moved.any()):
+            out[moved] = self._apply_transform(obs[moved])
+        next_tensordict.set(self.out_keys[0], out)
+        return next_tensordict
+
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         in_spec = observation_spec[self.in_keys[0]]
         observation_spec[self.out_keys[0]] = Unbounded(

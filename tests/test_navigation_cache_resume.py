@@ -228,3 +228,24 @@ def test_resume_continues_the_same_run(tmp_path, kind, repeat) -> None:
     other = "ddqn" if kind == "hrl" else "hrl"
     with pytest.raises(ValueError, match="another agent"):
         _trainer(other).load(ckpt)
+
+
+def test_a_partial_step_moves_renders_and_encodes_only_the_active_robots(encoded_corridor) -> None:
+    """TorchRL's ``"_step"`` mask: the masked-out robot keeps its pose and step count, is
+    neither rendered nor encoded (zeros), reports no reward or done; the others get exactly
+    the full step's observation."""
+    world, renderer, net, gwr, cache = encoded_corridor
+    kw = {"batch_size": 3, "seed": 1, "step_size": 0.5, "start_mode": "random"}
+    full, part = (_live_and_cached(world, renderer, net, gwr, cache, **kw)[0] for _ in range(2))
+    a, b = full.reset(), part.reset()
+    before = part.base_env.get_state()
+    action = torch.tensor([0, 2, 4])
+    a = full.step(a.set("action", action))["next"]
+    b = part.step(b.set("action", action).set("_step", torch.tensor([True, False, True])))["next"]
+    after = part.base_env.get_state()
+    assert torch.equal(after["pos"][1], before["pos"][1]) and int(after["steps"][1]) == 0
+    assert int(after["steps"][0]) == int(after["steps"][2]) == 1
+    assert not bool(b["done"][1]) and float(b["reward"][1]) == 0.0
+    assert bool((b["pixels"][1] == 0).all()) and bool((b["place_cells"][1] == 0).all())
+    for key in ("pose", "pixels", "place_cells", "pc_node", "reward", "done"):
+        assert torch.equal(a[key][[0, 2]], b[key][[0, 2]]), key

@@ -1,7 +1,8 @@
-# The hierarchical agent exactly as the paper prints it (Section 5.4.1, Algorithm 1): one robot,
-# one update of 32 per step, a decision every step, any node as a subgoal, the squared TD loss.
-# A comparison row: on the default world it does not reach the target within 44,000 episodes
-# (docs/findings.md). Everything not set here is `agent=hrl`'s.
+# The hierarchical agent as the paper describes it (Section 5.4.1, Algorithm 1): one robot, one
+# update of 32 per step, a decision every step, any node as a subgoal, the squared TD loss. It
+# keeps three rules the text leaves open (docs/method.md): the semi-MDP discount gamma^M, no
+# subgoal in the current node, standardised inputs. A comparison row (docs/findings.md).
+# Everything not set here is `agent=hrl`'s.
 defaults:
   - hrl
   - _self_

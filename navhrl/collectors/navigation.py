@@ -450,8 +450,12 @@ class NavigationTrainer:
         tracker: OptionTracker,
         explore: bool,
         repeat: ActionRepeat | None = None,
+        active: torch.Tensor | None = None,
     ) -> tuple[dict[str, torch.Tensor], TensorDictBase]:
-        """Act for every robot, step the env; return what happened and the next root obs."""
+        """Act for every robot, step the env; return what happened and the next root obs.
+        Robots whose episode ends start the next one (training); with ``active`` (an
+        evaluation) only those robots step (a partial step: the others are neither moved nor
+        rendered) and none is reset."""
         cells, node = obs["place_cells"], obs["pc_node"]
         subgoal = None
         if self.hierarchical:
@@ -468,7 +472,12 @@ class NavigationTrainer:
             action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
         td = obs.select(*_OBS_KEYS).clone(False)
         td["action"] = action
-        td, next_obs = env.step_and_maybe_reset(td)
+        if active is None:
+            td, next_obs = env.step_and_maybe_reset(td)
+        else:
+            td["_step"] = active
+            td = env.step(td)
+            next_obs = td["next"].select(*_OBS_KEYS)
         nxt = td["next"]
         next_cells, next_node = nxt["place_cells"], nxt["pc_node"]
         env_reward = nxt["reward"].reshape(-1)
@@ -514,7 +523,8 @@ class NavigationTrainer:
             high_terminated, high_done = terminated, done
             if self.timeout_ends_episode:
                 high_terminated, high_done = terminated | failed, done | failed
-                if not (explore and self.phase == 1) and bool(failed.any()):
+                restart = active is None and not (explore and self.phase == 1)
+                if restart and bool(failed.any()):
                     next_obs = self._reset_robots(env, next_obs, failed)
                     terminated, done = high_terminated, high_done
                     info["terminated"], info["done"] = terminated, done
@@ -835,7 +845,7 @@ class NavigationTrainer:
         traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
         options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
         while bool(active.any()):
-            info, obs = self._step(env, obs, tracker, False, repeat)
+            info, obs = self._step(env, obs, tracker, False, repeat, active.clone())
             if self.hierarchical:
                 per_robot = {k: v[active] for k, v in info.items() if k in _PER_ROBOT}
                 self._count_options(per_robot, options)

@@ -203,8 +203,8 @@ class CachedNavigationEnv(NavigationEnv):
             device=dev,
         )
 
-    def _observation(self, collided: torch.Tensor) -> TensorDict:
-        cells = self.cache.lookup(self._pos, self._heading)
+    def _observation(self, collided: torch.Tensor, moved: torch.Tensor | None = None) -> TensorDict:
+        cells = self.cache.lookup(self._pos, self._heading)  # cheap for every robot
         pose = torch.cat([self._pos, self._heading[:, None]], -1)
         at_target = (self._pos - self.target).norm(dim=-1, keepdim=True) <= self.target_radius
         return TensorDict(

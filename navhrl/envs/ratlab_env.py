@@ -129,8 +129,18 @@ class RatLabEnv(EnvBase):
             pos = torch.cat([pos, cand[far]])
         return pos[:n], heading
 
-    def _observation(self, collided: torch.Tensor) -> TensorDict:
-        pixels = self.renderer.render(self._pos, self._heading)
+    def _observation(self, collided: torch.Tensor, moved: torch.Tensor | None = None) -> TensorDict:
+        """The observation of the current poses; with ``moved`` (a partial step) only those
+        robots' panoramas are rendered (the others are zeros: nobody reads them)."""
+        if moved is None:
+            pixels = self.renderer.render(self._pos, self._heading)
+        else:
+            r = self.renderer
+            pixels = torch.zeros(
+                *self.batch_size, r.height, r.width, 3, dtype=torch.uint8, device=self.device
+            )
+            if bool(moved.any()):
+                pixels[moved] = r.render(self._pos[moved], self._heading[moved])
         pose = torch.cat([self._pos, self._heading[:, None]], -1)
         at_target = (self._pos - self.target).norm(dim=-1, keepdim=True) <= self.target_radius
         return TensorDict(
@@ -166,15 +176,26 @@ class RatLabEnv(EnvBase):
         pos, heading, collided = compass_step(
             self.world, self._pos, action.to(self.device), self.step_size, self.body_radius
         )
+        # a partial step (TorchRL's "_step" mask): the other robots stay where they are, unseen
+        moved = tensordict.get("_step", None)
+        if moved is not None:
+            moved = moved.reshape(self.batch_size).to(self.device)
+            pos = torch.where(moved[:, None], pos, self._pos)
+            heading = torch.where(moved, heading, self._heading)
+            collided = collided & moved
         self._pos, self._heading = pos, heading
-        self._steps += 1
-        obs = self._observation(collided)
+        self._steps += 1 if moved is None else moved.long()
+        obs = self._observation(collided, moved)
         at_target = obs["at_target"]
+        if moved is not None:
+            at_target = at_target & moved[:, None]
         reward = torch.zeros(*self.batch_size, 1, device=self.device)
         reward = torch.where(at_target, self.goal_reward, reward)
         reward = torch.where(collided[:, None], self.collision_reward, reward)
         terminated = at_target | collided[:, None]
         truncated = (self._steps >= self.max_steps)[:, None] & ~terminated
+        if moved is not None:
+            truncated = truncated & moved[:, None]
         obs.update(
             {
                 "reward": reward,

@@ -94,13 +94,11 @@ def _pose_cache(cfg, renderer, encoder, spacing: float, path: Path) -> PoseCodeC
 
 def agent_folder(cfg: DictConfig) -> Path:
     """The agent's cache entry, ``paths.cache_dir/agents/<layout>-<kind>-<hash>``: its checkpoints,
-    keyed by everything that shapes the training run (the map only for the hierarchical agent,
-    whose states and subgoals it defines; not the options in ``HD_ONLY``), so a rerun of the
-    same job, in any run folder or sweep, resumes from the last checkpoint instead of starting
-    over."""
-    groups = ["world", "camera", "explore", "encoder", "env", "agent"]
-    if cfg.agent.kind == "hrl":
-        groups.insert(4, "map")
+    keyed by everything that shapes the training run (the map too: it defines the hierarchical
+    agent's subgoals, and where any agent's repeated move stops; not the options in
+    ``HD_ONLY``), so a rerun of the same job, in any run folder or sweep, resumes from the last
+    checkpoint instead of starting over."""
+    groups = ["world", "camera", "explore", "encoder", "map", "env", "agent"]
     key = cache_key(cfg, *groups, ignore=HD_ONLY)
     return Path(cfg.paths.cache_dir) / "agents" / f"{cfg.world.layout}-{cfg.agent.kind}-{key}"
 
