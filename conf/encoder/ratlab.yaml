@@ -18,14 +18,14 @@ place_sequences: segment   # the place-cell network's SFA sequences: segment (ea
                            # robot's turns in time order: the jumps between turns also count, so
                            # smooth functions of position are the slowest: localization 7.4 ->
                            # 6.3 units, but the cells depend more on the heading and the low
-                           # level does worse; docs/navigation.md, "Session 6")
+                           # level does worse; docs/findings.md)
 hd_pairs: all              # frame pairs the HD network's slowness compares: consecutive (Eq. 1)
                            # or all pairs of one forward run (graph-based SFA's "clustered" graph,
                            # Escalante-B. & Wiskott 2013). Within a run the heading is constant
                            # (up to the drift) and the position is not, so "all" asks for
                            # invariance to the position along the whole run, not just from one
                            # frame to the next: HD-GWR median error 15.9 -> 9.3 deg (issue 4,
-                           # docs/navigation.md "Session 11"). Place cells: consecutive. Needs
+                           # docs/findings.md). Place cells: consecutive. Needs
                            # many runs: experiment=laptop (135 runs) sets consecutive.
 seed: 0                    # training noise and ICA initialisation
 # analysis grid for firing maps (Figure 5) and entropies (Eq. 8)

@@ -7,7 +7,7 @@ seed: 0                    # GWR initial nodes and sample order
 normalise: unit            # cells -> GWR input: none | zscore | unit (z-score, then unit length;
                            # tames the heavy-tailed ICA outputs: HD error 37 -> 13 deg, see issue 4)
 hd_frames: all             # HD-GWR training frames: all (turning + forward, as the PC-GWR: each turn
-                           # sweeps 180-360 deg on the spot, so every place is seen at all headings)
+                           # sweeps 360-720 deg on the spot, so every place is seen at all headings)
                            # or forward (the HD network's forward runs: headings uneven, 228-459
                            # frames per 30 deg at paper scale). Median error on a validation split
                            # of the training frames (forward / turning val frames, 3 seeds): laptop
@@ -19,7 +19,7 @@ hd_projection: 0           # HD-GWR input: 0 = the normalised HD cells; k > 0 = 
                            # straight run (unsupervised: the exploration's phases, no pose),
                            # standardised and scaled to unit length again. With 2: a ring of 36
                            # nodes (as the paper's Figure 7b), median error 9.3 -> 6.5 deg
-                           # (docs/navigation.md "Session 11"); needs hd_frames=all
+                           # (docs/findings.md); needs hd_frames=all
 # GWR constants (Marsland et al. 2002; Section 3.3). a_T is chosen by the size search.
 gwr:
   h_T: 0.1                 # firing threshold: insert only at well-trained (habituated) winners

@@ -12,8 +12,7 @@ Mnih et al.'s frame-skip does: ``R = sum_{k<n} r_k`` and the bootstrap is discou
 (``steps_to_next_obs = 1``). ``repeat = 1`` is one decision per step, the paper's loop.
 
 Not in the paper (its step is 0.2 units in a 60 x 40 arena, so reaching a neighbouring node takes
-30-60 decisions); the low-level lab (``scripts/diag_low_level.py --repeat 4``) shows why it helps
-there: see docs/navigation.md, "Session 5".
+30-60 decisions); with it the low level reaches adjacent nodes far more often (docs/findings.md).
 """
 
 from __future__ import annotations
