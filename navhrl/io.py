@@ -56,8 +56,11 @@ class DamagedFileError(ValueError):
     what to do."""
 
     def __init__(self, path: str | Path, problem: str, advice: str) -> None:
-        self.path = Path(path)
+        self.path, self.problem, self.advice = Path(path), problem, advice
         super().__init__(f"{self.path} {problem}; {advice}" if advice else f"{self.path} {problem}")
+
+    def __reduce__(self):  # picklable, so that a sweep's launcher can report it
+        return type(self), (self.path, self.problem, self.advice)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

@@ -38,19 +38,22 @@ class ConfigError(ValueError):
     """A setting that is not allowed: names the key, the value and what is allowed."""
 
     def __init__(self, key: str, value: Any, allowed: str) -> None:
-        self.key, self.value = key, value
-        super().__init__(f"{key}={_show(value)} is not allowed: {allowed}")
+        self.key, self.value, self.allowed = key, _plain(value), allowed
+        super().__init__(f"{key}={self.value!r} is not allowed: {self.allowed}")
+
+    def __reduce__(self):  # picklable, so that a sweep's launcher can report it
+        return type(self), (self.key, self.value, self.allowed)
 
 
-def _show(value: Any) -> str:
+def _plain(value: Any) -> Any:
     if isinstance(value, DictConfig | ListConfig):
-        value = OmegaConf.to_container(value, resolve=True)
-    return repr(value)
+        return OmegaConf.to_container(value, resolve=True)
+    return value
 
 
 # ------------------------------------------------------------------ rules
-#: a rule: (test, what is allowed)
-Rule = tuple[Callable[[Any], bool], str]
+#: a rule: (test, what is allowed: a text, or a function of the value that gives it)
+Rule = tuple[Callable[[Any], bool], str | Callable[[Any], str]]
 
 
 def _is_int(v: Any) -> bool:
@@ -88,6 +91,11 @@ def one_of(*choices: str) -> Rule:
 def optional(rule: Rule) -> Rule:
     test, text = rule
     return (lambda v: v is None or test(v)), f"null or {text}"
+
+
+def _nodes(name: str) -> Rule:
+    test, text = at_least(2)
+    return test, lambda v: f"{text} (the {name}'s n_nodes must be >= 2, got {v})"
 
 
 def _range_pair(kind: Callable[[Any], bool], lo: float, text: str) -> Rule:
@@ -143,8 +151,8 @@ RULES: dict[str, Rule] = {
     "encoder.chunk_size": at_least(1),
     "encoder.place_sequences": one_of("segment", "robot"),
     "encoder.hd_pairs": one_of("consecutive", "all"),
-    "map.nodes": at_least(2),
-    "map.hd_nodes": at_least(2),
+    "map.nodes": _nodes("PC-GWR"),
+    "map.hd_nodes": _nodes("HD-GWR"),
     "map.max_fits": at_least(1),
     "map.subsample": at_least(1),
     "map.normalise": one_of("none", "zscore", "unit"),
@@ -201,7 +209,7 @@ def _check_rules(cfg: DictConfig) -> None:
         except TypeError:
             ok = False
         if not ok:
-            raise ConfigError(key, value, allowed)
+            raise ConfigError(key, value, allowed(value) if callable(allowed) else allowed)
 
 
 def _check_relations(cfg: DictConfig) -> None:

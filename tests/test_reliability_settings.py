@@ -56,7 +56,7 @@ BAD = [
     (["agent.gamma=1.5"], "agent.gamma=1.5", r"a number in \(0, 1\]"),
     (["agent.loss_function=foo"], "agent.loss_function='foo'", "one of 'l2', 'smooth_l1', 'l1'"),
     (["agent.low.batch_size=9000"], "agent.low.batch_size=9000", "at most agent.low.buffer_size"),
-    (["map.nodes=1"], "map.nodes=1", "an integer >= 2"),
+    (["map.nodes=1"], "map.nodes=1", r"an integer >= 2 \(the PC-GWR.s n_nodes must be >= 2, got 1"),
     (["env.body_radius=0"], "env.body_radius=0.0", "a number > 0"),
     (["stage=train"], "stage='train'", "one of 'all', 'explore'"),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
@@ -115,3 +115,19 @@ def test_the_app_fails_before_any_stage_runs(tmp_path) -> None:
     assert not cache.exists()  # no stage ran: nothing cached
     made = {p.name for p in run.iterdir()} if run.exists() else set()
     assert not made & {"explore", "cells", "maps", "summary.json", "pipeline.json"}
+
+
+def test_errors_survive_a_launcher_process_boundary() -> None:
+    """A sweep's launcher (joblib, submitit) pickles a job's exception to report it."""
+    import pickle
+
+    from navhrl.checkpoints import NoIntactCheckpointError
+    from navhrl.io import DamagedFileError
+
+    for err in (
+        ConfigError("map.nodes", 1, "an integer >= 2"),
+        DamagedFileError("/cache/x.memmap", "has 0 bytes", "delete it"),
+        NoIntactCheckpointError("/cache/ckpts", "holds no intact checkpoint", "move it away"),
+    ):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is type(err) and str(back) == str(err)
