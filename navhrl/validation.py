@@ -238,8 +238,8 @@ def _unknown_keys(node: DictConfig, schema: type, prefix: str) -> Iterator[tuple
         if key not in known:
             yield f"{prefix}{key}", sorted(known)
             continue
-        sub, kind = node._get_node(key), known[key]
-        if dataclasses.is_dataclass(kind) and isinstance(sub, DictConfig) and not sub._is_none():
+        sub, kind = _select(node, key), known[key]
+        if dataclasses.is_dataclass(kind) and isinstance(sub, DictConfig):
             yield from _unknown_keys(sub, kind, f"{prefix}{key}.")
 
 
