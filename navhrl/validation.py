@@ -177,7 +177,6 @@ RULES: dict[str, Rule] = {
     "agent.encoding": one_of("cache", "live"),
     "agent.cache_spacing": positive(),
     "agent.hindsight": at_least(0),
-    "agent.explore_repeat": at_least(1),
     "agent.action_repeat": at_least(1),
     "agent.discount_unit": one_of("step", "decision"),
     "agent.option_unit": one_of("step", "decision"),

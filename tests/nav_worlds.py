@@ -8,10 +8,13 @@ encoders instead.
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 from torch import nn
 from torchrl.envs import TransformedEnv
 
+from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs import Layout, PanoramaRenderer, World
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
@@ -73,8 +76,44 @@ def env_factory(cache: PoseCodeCache, node_map: int | nn.Module, world: World, *
     return make_env
 
 
+#: the paper's rules (``agent=paper``'s), on which the unit tests switch one rule at a time
+PAPER_RULES = {
+    "hindsight": 0,
+    "action_repeat": 1,
+    "discount_unit": "step",
+    "option_unit": "step",
+    "node_change_per": "step",
+    "target_subgoal": False,
+    "target_entry": False,
+    "neighbour_subgoals": False,
+    "no_return": False,
+}
+
+#: the same rules as the default recipe (``agent=hrl``, the schema's defaults) has them
+RECIPE_RULES = {key: getattr(AgentConfig(), key) for key in PAPER_RULES}
+
+
+def build_trainer(
+    cfg: AgentConfig,
+    make_env,
+    n_cells: int,
+    n_nodes: int,
+    node_cells: torch.Tensor | None = None,
+    cell_stats=None,
+    subgoal_edges: torch.Tensor | None = None,
+    **rules,
+) -> NavigationTrainer:
+    """A :class:`NavigationTrainer` on ``cfg`` with the given ``rules`` (agent config fields)
+    changed; ``subgoal_edges`` switch ``neighbour_subgoals`` on."""
+    rules.setdefault("neighbour_subgoals", subgoal_edges is not None or cfg.neighbour_subgoals)
+    cfg = dataclasses.replace(cfg, **rules)
+    return NavigationTrainer(
+        cfg, make_env, n_cells, n_nodes, node_cells, cell_stats, subgoal_edges=subgoal_edges
+    )
+
+
 def small_agent(kind: str = "hrl", **overrides) -> AgentConfig:
-    """A tiny, fast agent config (the paper's learning rates and discount)."""
+    """A tiny, fast agent config (the paper's learning rates, discount and rules)."""
     level = {"batch_size": 32, "updates_per_transition": 0.25, "warmup": 64}
     cfg = AgentConfig(
         kind=kind,
@@ -102,6 +141,7 @@ def small_agent(kind: str = "hrl", **overrides) -> AgentConfig:
         eval_every=10,
         eval_episodes=2,
         checkpoint_every=20,
+        **PAPER_RULES,
     )
     for key, value in overrides.items():
         setattr(cfg, key, value)

@@ -13,7 +13,7 @@ import torch
 from navhrl.collectors.action_repeat import ActionRepeat, hindsight_reward
 from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.envs import World
-from tests.nav_worlds import CORRIDOR, coordinate_cache, env_factory, small_agent
+from tests.nav_worlds import CORRIDOR, build_trainer, coordinate_cache, env_factory, small_agent
 
 GAMMA = 0.99  # small_agent's discount (the paper's)
 STEP, REACHED = -0.01, 0.2
@@ -32,7 +32,7 @@ def _trainer(
     cfg = small_agent(kind, envs=1, eval_episodes=1, **(agent or {}))
     assert cfg.gamma == GAMMA
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
-    return NavigationTrainer(
+    return build_trainer(
         cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], action_repeat=repeat, **kw
     )
 
@@ -205,6 +205,6 @@ def test_bad_repeat_settings_are_rejected(corridor, kw, message) -> None:
     world, cache = corridor
     make_env = env_factory(cache, 4, world, step_size=0.5)
     with pytest.raises(ValueError, match=message):
-        NavigationTrainer(small_agent(), make_env, cache.n_cells, 4, **kw)
+        build_trainer(small_agent(), make_env, cache.n_cells, 4, **kw)
     with pytest.raises(ValueError, match="action_repeat must be >= 1, got -2"):
         ActionRepeat(2, 4, -2, GAMMA)

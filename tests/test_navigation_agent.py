@@ -17,7 +17,14 @@ from navhrl.envs import World
 from navhrl.losses.ddqn import DoubleDQN
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.stages.navigate import make_trainer
-from tests.nav_worlds import CORRIDOR, coordinate_cache, env_factory, small_agent
+from tests.nav_worlds import (
+    CORRIDOR,
+    RECIPE_RULES,
+    build_trainer,
+    coordinate_cache,
+    env_factory,
+    small_agent,
+)
 
 GAMMA = 0.9
 
@@ -193,7 +200,7 @@ def _trainer(world, cache, kind="hrl", trainer_kw: dict | None = None, **env_kw)
     cfg = small_agent(kind, envs=1, eval_episodes=1)
     make_env = env_factory(cache, 4, world, step_size=0.5, **env_kw)
     protos = cache.cells[::6, 4, 0]
-    return NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, **(trainer_kw or {}))
+    return build_trainer(cfg, make_env, cache.n_cells, 4, protos, **(trainer_kw or {}))
 
 
 def _force(trainer: NavigationTrainer, action: int, subgoal: int) -> None:
@@ -319,7 +326,7 @@ def test_option_times_out_after_option_steps(corridor, ends_episode) -> None:
     world, cache = corridor
     cfg = small_agent("hrl", envs=1, eval_episodes=1)
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
-    trainer = NavigationTrainer(
+    trainer = build_trainer(
         cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], timeout_ends_episode=ends_episode
     )
     trainer.episodes = trainer.cfg.phase1_episodes  # phase 2: options of up to option_steps
@@ -437,7 +444,7 @@ def test_high_level_never_picks_the_current_node(corridor, mask) -> None:
     world, cache = corridor
     cfg = small_agent("hrl", envs=8, eval_episodes=2)
     make_env = env_factory(cache, 4, world, step_size=0.5)
-    trainer = NavigationTrainer(
+    trainer = build_trainer(
         cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], mask_current_node=mask
     )
     obs = trainer.env.reset()
@@ -466,7 +473,7 @@ def test_hindsight_relabels_the_steps_into_the_entered_node(corridor) -> None:
     cfg = small_agent("hrl", envs=1, eval_episodes=1)
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
     protos = cache.cells[::6, 4, 0]
-    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, hindsight=5)
+    trainer = build_trainer(cfg, make_env, cache.n_cells, 4, protos, hindsight=5)
     obs = _place(trainer.env, (1.0, 2.0))
     _force(trainer, 0, 3)  # east, towards node 3 (bands of 2.5: node 1 from x = 2.5)
     out = []
@@ -499,7 +506,7 @@ def test_the_target_nodes_option_ends_at_the_target(corridor, target_node) -> No
     # target (8, 2) within 0.3: entering node 3 (x >= 7.5) is not reaching the target
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
     protos = cache.cells[::6, 4, 0]
-    trainer = NavigationTrainer(cfg, make_env, cache.n_cells, 4, protos, target_subgoal=True)
+    trainer = build_trainer(cfg, make_env, cache.n_cells, 4, protos, target_subgoal=True)
     _knowing_target(trainer, target_node)
     assert trainer.target_node == target_node
     infos = _run(trainer, (6.5, 2.0), action=0, subgoal=3, steps=5)  # east: x 7.0, 7.5, 8.0
@@ -526,7 +533,7 @@ def test_the_target_node_is_learned_where_training_reaches_the_target(corridor) 
     :attr:`target_node` is the most frequent one: node 3 for the corridor's target (8, 2)."""
     world, cache = corridor
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
-    trainer = NavigationTrainer(
+    trainer = build_trainer(
         small_agent("hrl", envs=1, eval_episodes=1), make_env, cache.n_cells, 4,
         target_subgoal=True,
     )  # fmt: skip
@@ -538,7 +545,7 @@ def test_the_target_node_is_learned_where_training_reaches_the_target(corridor) 
     assert trainer.goal_visits.tolist() == [0, 0, 0, 1] and trainer.target_node == 3
     trainer.goal_visits[1] += 5  # the most frequent node wins
     assert trainer.target_node == 1
-    flat = NavigationTrainer(small_agent("ddqn"), make_env, cache.n_cells, 4, target_subgoal=True)
+    flat = build_trainer(small_agent("ddqn"), make_env, cache.n_cells, 4, target_subgoal=True)
     assert flat.target_node is None and not flat.target_subgoal
 
 
@@ -547,7 +554,7 @@ def test_hindsight_with_a_target_node_relabels_reaching_the_target(corridor) -> 
     cfg = small_agent("hrl", envs=1, eval_episodes=1)
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
     protos = cache.cells[::6, 4, 0]
-    trainer = NavigationTrainer(
+    trainer = build_trainer(
         cfg, make_env, cache.n_cells, 4, protos, hindsight=5, target_subgoal=True
     )
     _knowing_target(trainer, 3)
@@ -571,7 +578,7 @@ def test_neighbour_subgoals_follow_the_map_edges(corridor, target_node) -> None:
     cfg = small_agent("hrl", envs=8, eval_episodes=2)
     make_env = env_factory(cache, 4, world, step_size=0.5)
     chain = torch.tensor([[0, 1], [2, 1], [2, 3]])
-    trainer = NavigationTrainer(
+    trainer = build_trainer(
         cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0],
         target_subgoal=True, subgoal_edges=chain,
     )  # fmt: skip
@@ -610,9 +617,9 @@ def test_bad_subgoal_edges_are_rejected(corridor, edges, message) -> None:
     world, cache = corridor
     make_env = env_factory(cache, 4, world, step_size=0.5)
     with pytest.raises(ValueError, match=message):
-        NavigationTrainer(small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=edges)
+        build_trainer(small_agent("hrl"), make_env, cache.n_cells, 4, subgoal_edges=edges)
     with pytest.raises(ValueError, match="set mask_current_node=True"):
-        NavigationTrainer(
+        build_trainer(
             small_agent("hrl"), make_env, cache.n_cells, 4,
             subgoal_edges=torch.tensor([[0, 1], [2, 3]]), mask_current_node=False,
         )  # fmt: skip
@@ -625,7 +632,7 @@ def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
     world, cache = corridor
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=1000)
     chain = torch.tensor([[0, 1], [1, 2], [2, 3]])
-    trainer = NavigationTrainer(
+    trainer = build_trainer(
         small_agent("hrl", envs=1, eval_episodes=1), make_env, cache.n_cells, 4,
         cache.cells[::6, 4, 0], subgoal_edges=chain, no_return=True,
     )  # fmt: skip
@@ -642,7 +649,7 @@ def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
     trainer.tracker.restart(torch.tensor([True]))
     assert int(trainer.tracker.last_node[0]) == -1
     with pytest.raises(ValueError, match="no_return restricts"):
-        NavigationTrainer(
+        build_trainer(
             small_agent("hrl"), make_env, cache.n_cells, 4, no_return=True, mask_current_node=False
         )
 
@@ -655,7 +662,7 @@ def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor)
     cfg = small_agent("hrl", envs=1, eval_episodes=1)
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.3)
     protos = cache.cells[::6, 4, 0]
-    trainer = NavigationTrainer(
+    trainer = build_trainer(
         cfg, make_env, cache.n_cells, 4, protos, target_subgoal=True, target_entry=True,
         hindsight=1,
     )  # fmt: skip
@@ -671,7 +678,7 @@ def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor)
     assert her.shape == (1,) and int(her["subgoal"][0].argmax()) == 3
     assert float(her["next", "reward"][0, 0]) == pytest.approx(0.2)
     with pytest.raises(ValueError, match="target_entry works with hindsight 0 or 1, got 2"):
-        NavigationTrainer(
+        build_trainer(
             cfg,
             make_env,
             cache.n_cells,
@@ -731,7 +738,9 @@ def test_nothing_pose_derived_reaches_the_agent(corridor) -> None:
                 env.append_transform(_ScrambledPose())
             return env
 
-        agent = small_agent("hrl", episodes=30, envs=4, eval_every=10, eval_episodes=3)
+        agent = small_agent(
+            "hrl", episodes=30, envs=4, eval_every=10, eval_episodes=3, **RECIPE_RULES
+        )
         setup = {
             "make_env": make_env,
             "n_cells": cache.n_cells,

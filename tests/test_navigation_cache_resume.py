@@ -15,9 +15,10 @@ from navhrl.collectors.state_io import load_tree, save_tree
 from navhrl.envs import PanoramaRenderer, RatLabEnv, World
 from navhrl.envs.navigation_env import NavigationEnv, compass_index
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.io import DamagedFileError
 from navhrl.modules import GWR, HierarchicalSFA
 from navhrl.transforms import EncoderTransform, MapTransform
-from tests.nav_worlds import CORRIDOR, coordinate_cache, env_factory, small_agent
+from tests.nav_worlds import CORRIDOR, build_trainer, coordinate_cache, env_factory, small_agent
 
 SMALL = [
     {"grid": (63, 9), "field": (10, 8), "stride": (5, 4), "sfa_dim": 6, "output_dim": 6},
@@ -98,7 +99,7 @@ def test_trainer_runs_on_the_live_encoder_path(encoded_corridor) -> None:
         return TransformedEnv(env, Compose(EncoderTransform(net), MapTransform(gwr)))
 
     cfg = small_agent("hrl", envs=2, eval_episodes=1, phase1_episodes=0)
-    trainer = NavigationTrainer(cfg, make_env, net.output_dim, gwr.n_nodes, gwr.weights)
+    trainer = build_trainer(cfg, make_env, net.output_dim, gwr.n_nodes, gwr.weights)
     history = trainer.train(3)
     assert trainer.episodes >= 3 and len(history) == 2 and trainer.env_steps > 0
     assert len(trainer.low.buffer) == trainer.env_steps and len(trainer.high.buffer) >= 3
@@ -128,9 +129,18 @@ def test_cache_lookup_interpolates_bilinearly_and_roundtrips(encoded_corridor, t
     turned = toy.lookup(pos, torch.full((3,), 3 * math.pi / 4)) - toy.lookup(pos, torch.zeros(3))
     torch.testing.assert_close(turned, torch.full((3, 4), 100.0))
     assert compass_index(torch.tensor([2 * math.pi - 0.1, math.pi / 4 + 0.2])).tolist() == [0, 1]
-    loaded = PoseCodeCache.load(cache.save(tmp_path / "cache.safetensors"))
+    path = cache.save(tmp_path / "cache.safetensors")
+    loaded = PoseCodeCache.load(path)
     assert loaded.origin == cache.origin and loaded.spacing == cache.spacing
     assert torch.equal(loaded.cells, cache.cells) and torch.equal(loaded.free, cache.free)
+    data = bytearray(path.read_bytes())
+    data[-5] ^= 0xFF  # one flipped byte in the cells
+    path.write_bytes(bytes(data))
+    with pytest.raises(DamagedFileError, match=r"cache\.safetensors"):
+        PoseCodeCache.load(path)
+    path.write_bytes(b"garbage")
+    with pytest.raises(DamagedFileError, match=r"cache\.safetensors"):
+        PoseCodeCache.load(path)
 
 
 def test_training_state_tree_roundtrip(tmp_path) -> None:
@@ -164,7 +174,7 @@ def _trainer(kind: str, repeat: int = 1) -> NavigationTrainer:
     cache = coordinate_cache(world, 0.5, bands=4)
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=60)
     extra = {"action_repeat": repeat, "hindsight": 1 if kind == "hrl" else 0} if repeat > 1 else {}
-    return NavigationTrainer(
+    return build_trainer(
         small_agent(kind), make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], **extra
     )
 

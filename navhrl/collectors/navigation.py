@@ -137,62 +137,65 @@ class NavigationTrainer:
             exploration frames, what the robot has seen.
         device: device of the networks and replay memories.
         progress: show a tqdm progress bar.
+        subgoal_edges: ``[E, 2]`` edges of the PC-GWR (with ``cfg.neighbour_subgoals``).
+
+    The agent's rules are ``cfg``'s fields (one source: the ``agent`` config):
+
         mask_current_node: H_DQN never picks the node the robot is in (greedy, random and in
             the Double-DQN target's ``argmax``). Otherwise that choice is a one-step option with
             ``R = 0`` ("stay"), an absorbing choice of value 0 that a greedy H_DQN whose other
             values are still negative (the target not yet found) repeats for the whole
-            episode; Figure 10 too generates a new subgoal on every node change. Default True.
+            episode; Figure 10 too generates a new subgoal on every node change.
         timeout_ends_episode: an option that times out without reaching its subgoal is a
             failure (Section 5.4.1: "the episode terminates without a positive reward. This
             encourages the high-level policy to always select the nearby subgoals"): terminal for
             H_DQN's transition, and outside phase 1 it ends the episode (the robot restarts;
             in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
-            is not a state of the option). Default True; False: only the option ends.
+            is not a state of the option). False: only the option ends.
         hindsight: relabel up to this many of each robot's latest low-level steps with the node
             it has just entered (with a known :attr:`target_node`: the target's node when it
             reached the target, not when it entered that node) as their subgoal (reached on the
             entering step, +0.2 and terminal; -0.01 before), stored in D_L next to the real
             transitions without extra updates (more positive examples for L_DQN; after
-            Andrychowicz et al.'s hindsight experience replay). Not in the paper; 0 (default): off.
+            Andrychowicz et al.'s hindsight experience replay). Not in the paper; 0: off.
         target_subgoal: learn the target's PC-GWR node from experience (:attr:`target_node`: the
             node most often current when a training episode reached the target; unknown until
             one did). The target is a point (within ``target_radius``) inside that node's region,
             so entering the node does not reach it: once the node is known, an option whose
             subgoal is the target's node ends at the target instead (L_DQN gets the subgoal
             reward there), and H_DQN may pick that node while the robot is in it (the
-            current-node mask exempts it). False (default): every subgoal is reached by
+            current-node mask exempts it). False: every subgoal is reached by
             entering its node.
         target_entry: with ``target_subgoal``, an option towards the target's node that starts
             *outside* it ends on entering it, like any other; only one that starts inside it
-            (H_DQN picks the node it is in) ends at the target. Otherwise (False, the default)
+            (H_DQN picks the node it is in) ends at the target. Otherwise (False)
             every option towards that node ends at the target, so from a neighbouring node one
             option has to cover the whole way to the target point. Needs ``hindsight`` <= 1.
-        subgoal_edges: ``[E, 2]`` edges of the PC-GWR, or ``None``. Given, H_DQN may pick only
-            the map neighbours of the robot's node (and the target's node from itself): the
-            topological map says which subgoals one option can reach. Not in the paper (its
-            H_DQN learns that from failed options); needs ``mask_current_node``. ``None``
-            (default): any node but the current one.
+        neighbour_subgoals: H_DQN may pick only the map neighbours of the robot's node along
+            ``subgoal_edges`` (and the target's node from itself, once known): the topological
+            map says which subgoals one option can reach. Not in the paper (its H_DQN learns
+            that from failed options); needs ``mask_current_node``.
         no_return: H_DQN never picks the node the robot was in before it entered its current
             node (unless no other subgoal is allowed): no two-node ping-pong across a region
             border, where each option takes one step. Not in the paper; needs
-            ``mask_current_node``. Default False.
+            ``mask_current_node``.
         action_repeat: the low level (and the flat baseline) repeats each chosen compass move
             for up to this many steps, stopping early when the PC-GWR node changes or L_DQN's
             episode, the option or the episode ends; one decision is one transition discounted
             by ``gamma^n`` (:mod:`navhrl.collectors.action_repeat`; frame-skip, Mnih et al.
-            2015). Not in the paper; 1 (default): a decision every step. Hindsight then
+            2015). Not in the paper; 1: a decision every step. Hindsight then
             relabels the last decision only (``hindsight`` must be 0 or 1).
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
-            semi-MDP form issue 5 specifies; the default), else by ``gamma`` once per option
+            semi-MDP form of Eq. 4), else by ``gamma`` once per option
             (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
-        discount_unit: with ``action_repeat > 1``, ``"step"`` (default) discounts by ``gamma``
+        discount_unit: with ``action_repeat > 1``, ``"step"`` discounts by ``gamma``
             per env step; ``"decision"`` by ``gamma`` per L_DQN decision (a repeated move's
             rewards are summed, as in Mnih et al. 2015's frame-skip), and ``M`` in ``gamma^M``
             counts decisions. Not in the paper (which has no action repeat).
         option_unit: with ``action_repeat > 1``, an option times out after ``option_steps`` env
-            steps (``"step"``, default) or L_DQN decisions (``"decision"``).
+            steps (``"step"``) or L_DQN decisions (``"decision"``).
         node_change_per: the extrinsic ``-0.05`` of a "high-level state change" (Sec. 5.4.1) on
-            every step whose PC-GWR node differs from the previous step's (``"step"``, default),
+            every step whose PC-GWR node differs from the previous step's (``"step"``),
             or once per option, on its last step, when its end node differs from its start node
             (``"option"``: the high level's state as the high level sees it, at its decisions;
             not the jitter of the best-matching node at region borders). HRL only.
@@ -208,43 +211,37 @@ class NavigationTrainer:
         cell_stats: tuple[torch.Tensor, torch.Tensor] | None = None,
         device: torch.device | str = "cpu",
         progress: bool = False,
-        smdp: bool = True,
-        mask_current_node: bool = True,
-        timeout_ends_episode: bool = True,
-        hindsight: int = 0,
-        target_subgoal: bool = False,
         subgoal_edges: torch.Tensor | None = None,
-        action_repeat: int = 1,
-        no_return: bool = False,
-        target_entry: bool = False,
-        discount_unit: str = "step",
-        option_unit: str = "step",
-        node_change_per: str = "step",
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
         self.cfg, self.device, self.progress = cfg, torch.device(device), progress
-        self.smdp = bool(smdp)
-        self.mask_current_node = bool(mask_current_node) and cfg.kind == "hrl"
-        self.timeout_ends_episode = bool(timeout_ends_episode)
-        self.hindsight = int(hindsight) if cfg.kind == "hrl" else 0
         self.hierarchical = cfg.kind == "hrl"
-        self.target_subgoal = bool(target_subgoal) and self.hierarchical
-        self.target_entry = bool(target_entry) and self.target_subgoal
+        self.smdp = bool(cfg.smdp)
+        self.mask_current_node = bool(cfg.mask_current_node) and self.hierarchical
+        self.timeout_ends_episode = bool(cfg.timeout_ends_episode)
+        self.hindsight = int(cfg.hindsight) if self.hierarchical else 0
+        self.target_subgoal = bool(cfg.target_subgoal) and self.hierarchical
+        self.target_entry = bool(cfg.target_entry) and self.target_subgoal
         if self.target_entry and self.hindsight > 1:
             raise ValueError(f"target_entry works with hindsight 0 or 1, got {self.hindsight}")
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         #: how often each node was current when a training episode reached the target
         self.goal_visits = torch.zeros(self.n_nodes, dtype=torch.long)
-        self.neighbours = self._neighbours(subgoal_edges) if self.hierarchical else None
-        self.no_return = bool(no_return) and self.hierarchical
+        use_edges = cfg.neighbour_subgoals and self.hierarchical
+        if use_edges and subgoal_edges is None:
+            raise ValueError("agent.neighbour_subgoals needs the map's edges (subgoal_edges)")
+        self.neighbours = self._neighbours(subgoal_edges) if use_edges else None
+        self.no_return = bool(cfg.no_return) and self.hierarchical
         if self.no_return and not self.mask_current_node:
             raise ValueError(
                 "no_return restricts H_DQN's choice by its mask: set mask_current_node"
             )
-        if node_change_per not in ("step", "option"):
-            raise ValueError(f"node_change_per must be 'step' or 'option', got {node_change_per!r}")
-        self.change_per_option = node_change_per == "option" and self.hierarchical
+        if cfg.node_change_per not in ("step", "option"):
+            raise ValueError(
+                f"node_change_per must be 'step' or 'option', got {cfg.node_change_per!r}"
+            )
+        self.change_per_option = cfg.node_change_per == "option" and self.hierarchical
         self.rewards = Rewards(
             **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
         )
@@ -277,7 +274,7 @@ class NavigationTrainer:
         self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
-        self._set_repeats(int(action_repeat), discount_unit, option_unit)
+        self._set_repeats(int(cfg.action_repeat), cfg.discount_unit, cfg.option_unit)
         self.tracker = OptionTracker(
             cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp, self.per_decision
         )

@@ -22,12 +22,10 @@ stands there; they only enter the interpolation next to walls).
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors.torch import load_file, save_file
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import Binary, Composite, Unbounded
@@ -37,6 +35,7 @@ from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.envs.navigation_env import NavigationEnv, compass_index
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
+from navhrl.io import load_tensors, save_tensors
 
 __all__ = ["PoseCodeCache", "CachedNavigationEnv"]
 
@@ -153,24 +152,17 @@ class PoseCodeCache:
         )
 
     def save(self, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
-        """Write the cache as safetensors (temporary file, then rename)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        """Write the cache as safetensors with a digest of its contents (temporary file, then
+        rename)."""
         header = {"origin": f"{self.origin[0]!r},{self.origin[1]!r}", "spacing": repr(self.spacing)}
         header.update({k: str(v) for k, v in (meta or {}).items()})
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tensors = {"cells": self.cells.contiguous(), "free": self.free.contiguous()}
-        save_file({k: v.cpu() for k, v in tensors.items()}, str(tmp), metadata=header)
-        os.replace(tmp, path)
-        return path
+        return save_tensors(path, {"cells": self.cells, "free": self.free}, header)
 
     @classmethod
     def load(cls, path: str | Path) -> PoseCodeCache:
-        from safetensors import safe_open
-
-        with safe_open(str(path), framework="pt") as f:
-            header = f.metadata() or {}
-        tensors = load_file(str(path))
+        """Read a cache written by :meth:`save`, verified against its digest (a damaged file
+        raises :class:`navhrl.io.DamagedFileError` naming it)."""
+        tensors, header = load_tensors(path, "delete it: the navigate stage builds it again")
         ox, oy = (float(v) for v in header["origin"].split(","))
         return cls((ox, oy), float(header["spacing"]), tensors["cells"], tensors["free"])
 

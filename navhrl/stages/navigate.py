@@ -232,18 +232,7 @@ def make_trainer(
         setup["cell_stats"],
         device,
         progress,
-        smdp=agent.smdp,
-        mask_current_node=agent.mask_current_node,
-        timeout_ends_episode=agent.timeout_ends_episode,
-        hindsight=agent.hindsight,
-        action_repeat=agent.action_repeat,
-        discount_unit=agent.discount_unit,
-        option_unit=agent.option_unit,
-        node_change_per=agent.node_change_per,
-        no_return=agent.no_return,
-        target_entry=agent.target_entry,
-        target_subgoal=agent.target_subgoal,
-        subgoal_edges=setup["edges"] if agent.neighbour_subgoals else None,
+        subgoal_edges=setup["edges"],
     )
 
 
