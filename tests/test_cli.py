@@ -160,3 +160,14 @@ def test_hd_only_options_change_the_encoder_key_but_not_the_agent_folder() -> No
             default, *maps, ignore=HD_ONLY
         )
         assert cache_key(projected, *maps) != cache_key(default, *maps)
+
+
+def test_the_final_evaluation_size_does_not_retrain_the_agent() -> None:
+    """``agent.final_eval_episodes`` shapes only the evaluation of a trained agent: the same
+    agent folder (checkpoints are reused); ``agent.eval_episodes`` shapes the training-time
+    curve: another folder."""
+    from navhrl.stages.navigate import agent_folder
+
+    default = _compose()
+    assert agent_folder(_compose("agent.final_eval_episodes=7")) == agent_folder(default)
+    assert agent_folder(_compose("agent.eval_episodes=7")) != agent_folder(default)

@@ -34,8 +34,8 @@ def make_renderer(cfg: DictConfig) -> PanoramaRenderer:
 
 
 #: config entries that never change a cached artefact (how results are analysed, whether a run
-#: resumes)
-ANALYSIS_KEYS = ("analysis", "resume")
+#: resumes, how many episodes the final evaluation of a trained agent runs)
+ANALYSIS_KEYS = ("analysis", "resume", "final_eval_episodes")
 #: options added after artefacts were cached, at the value that reproduces what was there
 #: before: left out of the hash, so adding an option does not orphan the caches and checkpoints
 NEUTRAL = {
