@@ -1,4 +1,4 @@
-"""File helpers: atomic writes, and files verified before use.
+"""File I/O: atomic writes, and files verified before use.
 
 Nothing a user already has is lost half-written (temporary sibling, then rename), and nothing
 damaged is read as data:

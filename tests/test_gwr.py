@@ -10,7 +10,7 @@ import torch
 
 from navhrl.modules.gwr import _NO_EDGE, GWR, _remove_nodes
 
-# ---------------------------------------------------------------------- data and graph helpers
+# ---------------------------------------------------------------------- data and graph utilities
 
 
 def _circle_50d(n: int = 3000, seed: int = 1) -> torch.Tensor:

@@ -545,7 +545,7 @@ class GWR(nn.Module):
         )
 
 
-# ---------------------------------------------------------------------- helpers
+# ---------------------------------------------------------------------- utilities
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ValueError(message)

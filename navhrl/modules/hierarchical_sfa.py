@@ -283,7 +283,7 @@ class HierarchicalSFA(nn.Module):
         """Output shape ``(grid_h, grid_w, channels)`` of each SFA layer."""
         return [(g.spec.grid[1], g.spec.grid[0], g.output_dim) for g in self.geometry]
 
-    # ---------------------------------------------------------------- helpers
+    # ---------------------------------------------------------------- input checks
     def _check_images(self, x: Tensor, name: str) -> Tensor:
         if not isinstance(x, Tensor):
             raise TypeError(f"{name}: expected a tensor, got {type(x).__name__}")

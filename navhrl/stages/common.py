@@ -1,4 +1,4 @@
-"""Helpers shared by the stages: the world from the config, cache keys, the cached dataset."""
+"""What the stages share: the world from the config, cache keys, the cached dataset."""
 
 from __future__ import annotations
 
