@@ -915,15 +915,6 @@ class NavigationTrainer:
             q = q.masked_fill(~self._subgoal_mask(nodes), -torch.inf)
         return torch.where(known, q.argmax(-1), -1).tolist()
 
-    @torch.no_grad()
-    def act_greedy(self, cells: torch.Tensor, subgoal: torch.Tensor | None = None) -> torch.Tensor:
-        """Greedy actions for place cells ``[B, C]`` (and subgoal indices ``[B]`` for HRL)."""
-        if self.hierarchical:
-            if subgoal is None:
-                subgoal = self.high.qnet(cells).argmax(-1)
-            return self.low.qnet(cells, F.one_hot(subgoal, self.n_nodes).float()).argmax(-1)
-        return self.low.qnet(cells).argmax(-1)
-
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
         obs = None if self._obs is None else self._obs.select(*_OBS_KEYS).to_dict()

@@ -17,7 +17,6 @@ the fixed start, and writes to the run folder:
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import json
 import logging
@@ -48,7 +47,9 @@ from navhrl.viz_navigation import figure9, figure10
 __all__ = [
     "navigate_stage",
     "navigation_setup",
+    "env_factory",
     "make_trainer",
+    "final_evaluation",
     "navigation_env_kwargs",
     "agent_config",
     "agent_folder",
@@ -275,25 +276,6 @@ def final_evaluation(
         "cache_minus_live_points": gap,
         "trajectory": trajectory,
     }
-
-
-def load_trained(
-    cfg: DictConfig, folder: Path | None = None, eval_episodes: int | None = None
-) -> tuple[NavigationTrainer, dict[str, Any], Path]:
-    """The trainer of ``cfg``'s agent loaded from its latest checkpoint (under ``folder``, default
-    :func:`agent_folder`), with ``eval_episodes`` evaluation robots if given; also the
-    :func:`navigation_setup` and the checkpoint's path. For diagnostics of a trained agent."""
-    folder = folder or agent_folder(cfg)  # before eval_episodes changes: it is in the key
-    agent = agent_config(cfg)
-    if eval_episodes is not None:
-        agent = dataclasses.replace(agent, eval_episodes=int(eval_episodes))
-    ckpt = latest_checkpoint(folder / "checkpoints")
-    if ckpt is None:
-        raise FileNotFoundError(f"no checkpoint under {folder}: train the agent first")
-    setup = navigation_setup(cfg)
-    trainer = make_trainer(agent, setup, cfg.device)
-    trainer.load(ckpt)
-    return trainer, setup, ckpt
 
 
 def _navigate(
