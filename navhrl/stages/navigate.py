@@ -314,7 +314,10 @@ def _navigate(
     history = trainer.train(agent.episodes, ckpt_dir, on_eval)
     wall = time.perf_counter() - start
     atomic_write_text(run_dir / "learning_curve.csv", _csv(history))
+    t = dict(trainer.timings)  # the training run's own (the final evaluation is timed apart)
+    clock_final = time.perf_counter()
     final = final_evaluation(trainer, setup, agent.final_eval_episodes, agent.seed + 20_000)
+    final["seconds"] = time.perf_counter() - clock_final
     log.info("final evaluation: %s", json.dumps(final["success"]))
     n_sub = setup["n_nodes"] if trainer.hierarchical else 0
     table2 = table2_row(
@@ -353,7 +356,6 @@ def _navigate(
         run_dir / "figure10.png",
     )
     new_steps, new_episodes = trainer.env_steps - start_steps, trainer.episodes - start_episodes
-    t = trainer.timings
     train_s = t["act_env"] + t["learn"]
     throughput = {
         "wall_seconds": wall,
