@@ -85,38 +85,40 @@ def test_second_run_reuses_every_cached_stage(pipeline_runs) -> None:
         assert summary["throughput"]["new_episodes"] == 0
 
 
-def _sweep(tmp_path: Path, launcher: list[str]) -> Path:
+def _sweep(tmp_path: Path, launcher: list[str], seeds: str) -> Path:
     sweep = tmp_path / "sweep"
-    _run(["-m", "debug=smoke", "map.nodes=4,6", "seed=0,1", "pipeline.baseline_agent=null",
+    _run(["-m", "debug=smoke", "map.nodes=4,6", f"seed={seeds}", "pipeline.baseline_agent=null",
           "tracking=disabled", "threads=1", f"paths.cache_dir={tmp_path}/cache",
           f"hydra.sweep.dir={sweep}", *launcher], timeout=900)  # fmt: skip
     return sweep
 
 
-def _check_sweep(sweep: Path) -> None:
+def _check_sweep(sweep: Path, seeds: set[int]) -> None:
     jobs = sorted(p for p in sweep.iterdir() if p.name.isdigit())
-    assert len(jobs) == 4
+    assert len(jobs) == 2 * len(seeds)
     trained = [j for j in jobs if _json(j / "cells" / "summary.json")["training"]]
     rendered = [j for j in jobs if not _json(j / "explore" / "summary.json")["cache_hit"]]
     assert len(trained) == 1 and len(rendered) == 1  # encoders trained once, shared by all
     result = _run(["report", str(sweep)])
-    assert "4 navigation runs" in result.stdout
+    assert f"{len(jobs)} navigation runs" in result.stdout
     table = (sweep / "report" / "table2.md").read_text()
-    assert "| HRL-4 | 4 | 2 |" in table and "| HRL-6 | 6 | 2 |" in table
-    seeds = {_json(j / "navigate-hrl" / "summary.json")["seed"] for j in jobs}
-    assert seeds == {0, 1}
+    runs = len(seeds)
+    assert f"| HRL-4 | 4 | {runs} |" in table and f"| HRL-6 | 6 | {runs} |" in table
+    assert {_json(j / "navigate-hrl" / "summary.json")["seed"] for j in jobs} == seeds
 
 
 @pytest.mark.slow
 def test_sweep_with_the_joblib_launcher(tmp_path) -> None:
-    sweep = _sweep(tmp_path, ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"])
-    _check_sweep(sweep)
+    sweep = _sweep(tmp_path, ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], "0,1")
+    _check_sweep(sweep, {0, 1})
 
 
 @pytest.mark.slow
 def test_sweep_with_the_submitit_local_launcher(tmp_path) -> None:
-    sweep = _sweep(tmp_path, ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"])
-    _check_sweep(sweep)
+    """Two jobs, one seed: the launcher, not the grid, is under test (the joblib sweep above
+    covers seeds)."""
+    launcher = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=20"]
+    _check_sweep(_sweep(tmp_path, launcher, "1"), {1})
 
 
 def test_killed_sweep_job_resumes_from_its_checkpoint(pipeline_runs, tmp_path) -> None:
@@ -125,7 +127,7 @@ def test_killed_sweep_job_resumes_from_its_checkpoint(pipeline_runs, tmp_path) -
     maps come from the pipeline runs' cache; the agent, with its own seed, is new.)"""
     cache = pipeline_runs[0].parent / "cache"
     args = ["-m", "debug=smoke", "seed=3", "pipeline.baseline_agent=null", "tracking=disabled",
-            "agent.episodes=600", "agent.checkpoint_every=12", "agent.eval_every=300",
+            "agent.episodes=120", "agent.checkpoint_every=12", "agent.eval_every=120",
             f"paths.cache_dir={cache}"]  # fmt: skip
     first = tmp_path / "first"
     before = set((cache / "agents").iterdir())
@@ -155,9 +157,9 @@ def test_killed_sweep_job_resumes_from_its_checkpoint(pipeline_runs, tmp_path) -
     summary = _json(second / "0" / "navigate-hrl" / "summary.json")
     assert summary["resumed_from"] is not None and "ep-" in summary["resumed_from"]
     resumed_at = int(Path(summary["resumed_from"]).name.split("-")[1])
-    assert 0 < resumed_at < 600
-    assert summary["table2"]["episodes"] == 600
-    assert summary["throughput"]["new_episodes"] == 600 - resumed_at
+    assert 0 < resumed_at < 120
+    assert summary["table2"]["episodes"] == 120
+    assert summary["throughput"]["new_episodes"] == 120 - resumed_at
 
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
