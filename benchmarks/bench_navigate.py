@@ -27,10 +27,12 @@ import argparse
 import time
 
 import torch
+from tensordict import TensorDict
 from torch.nn import functional as F
 
 from benchmarks.common import median_seconds, report
 from navhrl.cli import compose_config
+from navhrl.losses.ddqn import DoubleDQN
 from navhrl.modules.qnets import H_DQN, L_DQN
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import make_renderer
@@ -74,8 +76,68 @@ def latency_rows(net, gwr, renderer, n_cells: int, repeats: int) -> list[dict]:
     return rows
 
 
-def throughput_row(name: str, agent, make_env, setup: dict, steps: int, learn: bool) -> dict:
+def _torchrl_loss(learner: DoubleDQN) -> None:
+    """Make ``learner`` train through TorchRL's ``DQNLoss`` forward (the same loss, tested
+    equal) instead of its tensor path: the reference the rows are compared with."""
+    learner.td_loss = lambda batch: learner.loss(batch)["loss"]
+
+
+def update_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
+    """One L_DQN optimiser step (batch, Huber/clip as configured) through the learner's tensor
+    path and through ``DQNLoss``, and its FLOP floor: three forward passes (Q(s), Q(s') online,
+    Q(s') target) plus a backward pass (about two forwards) at the rate of a
+    ``[batch, 128] @ [128, 128]`` matmul measured here."""
+    low, batch = agent.low, agent.low.batch_size
+    learner = DoubleDQN(
+        L_DQN(n_cells, n_nodes, hidden=low.hidden), ["place_cells", "subgoal"], 8, lr=low.lr,
+        buffer_size=low.buffer_size, batch_size=batch, loss_function=agent.loss_function,
+        max_grad_norm=agent.max_grad_norm,
+    )  # fmt: skip
+    n = 4 * batch
+    subgoal = lambda: F.one_hot(torch.randint(n_nodes, (n,)), n_nodes).float()  # noqa: E731
+    learner.extend(
+        TensorDict(
+            place_cells=torch.randn(n, n_cells),
+            subgoal=subgoal(),
+            action=torch.randint(8, (n,)),
+            next=TensorDict(
+                place_cells=torch.randn(n, n_cells),
+                subgoal=subgoal(),
+                reward=torch.randn(n, 1),
+                done=torch.zeros(n, 1, dtype=torch.bool),
+                terminated=torch.zeros(n, 1, dtype=torch.bool),
+                batch_size=[n],
+            ),
+            batch_size=[n],
+        )  # fmt: skip
+    )
+    sample = learner.buffer.sample(batch)
+    fast = 1e3 * median_seconds(lambda: learner.update(sample), repeats=repeats, warmup=5)
+    _torchrl_loss(learner)
+    reference = 1e3 * median_seconds(lambda: learner.update(sample), repeats=repeats, warmup=5)
+    widths = [n_cells + n_nodes, *low.hidden, 8]
+    macs = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    flops = 2 * batch * macs * (3 + 2)
+    x, w = torch.randn(batch, 128), torch.randn(128, 128)
+    rate = 2 * batch * 128 * 128 / median_seconds(lambda: x @ w, repeats=200, warmup=10)
+    floor = 1e3 * flops / rate
+    return [
+        {"what": "L_DQN update: FLOP floor", "ms": floor, "x_floor": 1.0,
+         "gflop_s": rate / 1e9},
+        {"what": "L_DQN update: navhrl (td_loss)", "ms": fast, "x_floor": fast / floor},
+        {"what": "L_DQN update: TorchRL DQNLoss forward", "ms": reference,
+         "x_floor": reference / floor},
+    ]  # fmt: skip
+
+
+def throughput_row(
+    name: str, agent, make_env, setup: dict, steps: int, learn: bool, torchrl: bool = False
+) -> dict:
     trainer = make_trainer(agent, {**setup, "make_env": make_env})
+    if torchrl:
+        for learner in (trainer.low, trainer.high):
+            if learner is not None:
+                _torchrl_loss(learner)
     if not learn:
         trainer.low.learn = lambda: 0
         if trainer.high is not None:
@@ -128,6 +190,7 @@ def main() -> None:
     renderer = make_renderer(cfg)
     n_cells = int(data["pc_cells"].shape[-1])
     rows = latency_rows(net, gwr, renderer, n_cells, args.repeats)
+    rows += update_rows(agent_config(cfg), n_cells, gwr.n_nodes, args.repeats)
     cache = pose_cache(cfg, renderer, net, folder)
     setup = {
         "n_cells": n_cells,
@@ -152,7 +215,15 @@ def main() -> None:
     runs = [
         ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, args.steps // 4),
         ("HRL, agent=hrl", base, cached, True, args.steps // 4),
+        ("HRL, agent=hrl, TorchRL DQNLoss", base, cached, "torchrl", args.steps // 4),
         ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, args.steps),
+        (
+            "HRL, batched, 32 samples/step, TorchRL DQNLoss",
+            agent(64, 256, 1 / 8),
+            cached,
+            "torchrl",
+            args.steps,
+        ),
         ("HRL, batched, 8 samples/step", agent(64, 256, 1 / 32), cached, True, args.steps),
         (
             "D-DQN, batched, 8 samples/step",
@@ -171,13 +242,16 @@ def main() -> None:
         ),
     ]
     for name, a, make_env, learn, steps in runs:
-        rows.append(throughput_row(name, a, make_env, setup, steps, learn))
+        torchrl = learn == "torchrl"
+        rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl))
     report(
         "navigate" + ("_smoke" if args.smoke else ""),
         rows,
         [
             "what",
             "ms",
+            "x_floor",
+            "gflop_s",
             "envs",
             "batch",
             "samples/step",

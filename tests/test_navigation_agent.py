@@ -99,6 +99,48 @@ def test_option_discount_is_gamma_to_the_m() -> None:
     assert not torch.allclose(one_step["td_error"], td["td_error"])
 
 
+@pytest.mark.parametrize("loss_function", ["l2", "smooth_l1", "l1"])
+@pytest.mark.parametrize("options", [False, True])
+def test_training_loss_equals_torchrl_dqn_loss_with_its_gradients(loss_function, options) -> None:
+    """``td_loss`` (what training minimises) against TorchRL's ``DQNLoss`` forward on the same
+    parameters: the same value and the same gradient, with and without per-sample option
+    lengths and a next-state action mask."""
+    torch.manual_seed(0)
+    learner = DoubleDQN(
+        H_DQN(3, 4, hidden=(8,)), ["place_cells"], 4, lr=1e-3, gamma=GAMMA, buffer_size=64,
+        batch_size=4, loss_function=loss_function, action_mask_key="action_mask",
+    )  # fmt: skip
+    with torch.no_grad():
+        for p in learner.loss.target_value_network_params.values(True, True):
+            p.add_(0.5 * torch.randn_like(p))
+    td = _batch(12, torch.tensor([1, 3, 10, 25, 2, 7] * 2) if options else None)
+    td["action_mask"] = torch.ones(12, 4, dtype=torch.bool)
+    td["next", "action_mask"] = torch.rand(12, 4, generator=torch.Generator().manual_seed(3)) > 0.4
+    td["next", "action_mask"][:, 0] = True
+    grads = []
+    for loss in (learner.loss(td.clone())["loss"], learner.td_loss(td)):
+        learner.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        grads.append((float(loss.detach()), [p.grad.clone() for p in learner.online_params]))
+    (reference, ref_grads), (fast, fast_grads) = grads
+    assert reference > 0 and fast == pytest.approx(reference, rel=1e-6)
+    for a, b in zip(ref_grads, fast_grads, strict=True):
+        assert torch.allclose(a, b, atol=1e-7, rtol=1e-5)
+
+
+def test_learn_spends_the_credit_in_whole_batches() -> None:
+    torch.manual_seed(0)
+    learner = DoubleDQN(
+        FlatDQN(3, 4, hidden=(8,)), ["place_cells"], 4, lr=1e-2, gamma=GAMMA, buffer_size=64,
+        batch_size=4, warmup=4, updates_per_transition=0.3,
+    )  # fmt: skip
+    learner.extend(_batch(10))  # credit 3.0
+    before = [p.clone() for p in learner.online_params]
+    assert learner.learn() == 3 and learner.updates == 3 and learner.credit == pytest.approx(0.0)
+    assert not all(torch.equal(a, b) for a, b in zip(before, learner.online_params, strict=True))
+    assert learner.learn() == 0
+
+
 def test_learner_updates_and_copies_target_every_c_steps() -> None:
     torch.manual_seed(0)
     learner = DoubleDQN(
@@ -122,12 +164,13 @@ def test_learner_updates_and_copies_target_every_c_steps() -> None:
         return all(torch.equal(online[k].data, target[k].data) for k in weights)
 
     assert same()
-    learner.update(learner.buffer.sample())
+    learner.update(learner.buffer.sample(learner.batch_size))
     assert not same()  # the target lags behind the online network
     for _ in range(2):
-        learner.update(learner.buffer.sample())
+        learner.update(learner.buffer.sample(learner.batch_size))
     assert not same()
-    learner.update(learner.buffer.sample())  # TorchRL's HardUpdate copies on the (C + 1)-th step
+    # TorchRL's HardUpdate copies on the (C + 1)-th step
+    learner.update(learner.buffer.sample(learner.batch_size))
     assert same() and learner.updates == 4
 
 

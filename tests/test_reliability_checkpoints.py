@@ -68,7 +68,7 @@ def _transitions(n: int, seed: int = 0):
 def _filled(n: int = 21) -> DoubleDQN:
     learner = _learner()
     learner.extend(_transitions(n))  # 21 > 16: the memory has wrapped around
-    learner.buffer.sample()
+    learner.buffer.sample(learner.batch_size)
     return learner
 
 
@@ -76,7 +76,7 @@ def _same_memory(a: DoubleDQN, b: DoubleDQN) -> None:
     assert len(a.buffer) == len(b.buffer)
     assert (a.buffer[: len(a.buffer)] == b.buffer[: len(b.buffer)]).all()
     assert a.buffer.writer.state_dict() == b.buffer.writer.state_dict()
-    assert (a.buffer.sample() == b.buffer.sample()).all()  # the same generator state
+    assert (a.buffer.sample(4) == b.buffer.sample(4)).all()  # the same generator state
 
 
 # ------------------------------------------------------------------ no pickle

@@ -18,6 +18,12 @@ the bootstrap by ``gamma ** steps_to_next_obs`` per sample (the hook the ``Multi
 uses), so the option target is ``R + gamma^M * Q(s_M, g*; theta^-)`` with no custom estimator.
 Transitions without the key are discounted by ``gamma`` (``n = 1``, the low level).
 
+Training does not run ``DQNLoss``'s forward: :meth:`DoubleDQN.td_loss` computes the same loss
+from the sampled tensors with the same online and target parameters (a target module is bound to
+the loss's ``target_value_network_params``, which ``HardUpdate`` copies into in place), without
+the per-call TensorDict work that costs ``DQNLoss`` about 5x the arithmetic on a CPU
+(tests check both give the same loss and gradients).
+
 Updates follow a replay ratio: every stored transition adds ``updates_per_transition`` to an
 update credit and :meth:`learn` runs one optimiser step (one mini-batch of ``batch_size``) per
 whole credit. ``updates_per_transition = 1`` with ``batch_size = 32`` is Algorithm 1 (one update
@@ -26,6 +32,7 @@ after every stored transition); batched envs may use fewer but larger updates.
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,6 +42,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
+from torch.nn import functional as F
 from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
@@ -99,6 +107,10 @@ class DoubleDQN:
             raise ValueError(f"gamma must be in (0, 1], got {gamma}")
         if updates_per_transition < 0:
             raise ValueError(f"updates_per_transition must be >= 0, got {updates_per_transition}")
+        if loss_function not in _DISTANCES:
+            raise ValueError(
+                f"loss_function must be one of {sorted(_DISTANCES)}, got {loss_function!r}"
+            )
         if eps_anneal < 1 or batch_size < 1 or buffer_size < batch_size:
             raise ValueError(
                 f"need eps_anneal >= 1 and 1 <= batch_size <= buffer_size, got {eps_anneal}, "
@@ -130,12 +142,18 @@ class DoubleDQN:
             action_space=self.spec,
         )
         self.loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr)
+        self.gamma = float(gamma)
+        self.distance = _DISTANCES[loss_function]
+        # the target network as a plain module on the loss's own target parameters
+        target_actor = copy.deepcopy(self.actor)
+        self.loss.target_value_network_params.to_module(target_actor)
+        self.target_qnet = target_actor.module[0].module
+        self.online_params = [p for p in self.qnet.parameters() if p.requires_grad]
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr, foreach=True)
         self.target = HardUpdate(self.loss, value_network_update_interval=int(target_update))
         self.batch_size = int(batch_size)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(int(buffer_size), device=self.device),
-            batch_size=self.batch_size,
             generator=torch.Generator(device=self.device).manual_seed(int(seed)),
         )
         self.updates_per_transition = float(updates_per_transition)
@@ -175,26 +193,51 @@ class DoubleDQN:
         if credit and len(self.buffer) >= self.warmup:
             self.credit += self.updates_per_transition * n
 
+    def td_loss(self, batch: TensorDictBase) -> torch.Tensor:
+        """The Double-DQN loss of ``batch``, as ``DQNLoss(double_dqn=True)`` with the TD(0)
+        estimator computes it: ``mean(distance(Q(s, a), y))``, ``y = r + gamma^n (1 -
+        terminated) Q(s', argmax_{a' allowed} Q(s', a'); theta^-)``, ``n`` the transition's
+        ``steps_to_next_obs`` (1 without it)."""
+        state = [batch.get(key) for key in self.in_keys]
+        following = [batch.get(("next", key)) for key in self.in_keys]
+        q = self.qnet(*state).gather(-1, batch.get("action").unsqueeze(-1)).squeeze(-1)
+        with torch.no_grad():
+            online = self.qnet(*following)
+            if self.action_mask_key is not None:
+                online = online.masked_fill(~batch.get(("next", self.action_mask_key)), -torch.inf)
+            best = online.argmax(-1, keepdim=True)
+            value = self.target_qnet(*following).gather(-1, best).squeeze(-1)
+            reward = batch.get(("next", "reward")).reshape(q.shape)
+            alive = ~batch.get(("next", "terminated")).reshape(q.shape)
+            steps = batch.get("steps_to_next_obs", None)
+            discount = self.gamma if steps is None else self.gamma ** steps.reshape(q.shape)
+            target = reward + discount * alive * value
+        return self.distance(q, target)
+
     def update(self, batch: TensorDictBase) -> float:
         """One optimiser step on ``batch``; returns the loss."""
-        loss = self.loss(batch)["loss"]
+        loss = self.td_loss(batch)
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         if self.max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(self.loss.parameters(), self.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(self.online_params, self.max_grad_norm, foreach=True)
         self.optim.step()
         self.target.step()
         self.updates += 1
         return float(loss.detach())
 
     def learn(self) -> int:
-        """Spend the whole update credit: one mini-batch update per unit. Returns the count."""
-        done = 0
-        while self.credit >= 1.0:
-            self.last_loss = self.update(self.buffer.sample())
-            self.credit -= 1.0
-            done += 1
-        return done
+        """Spend the whole update credit: one mini-batch update per unit, all mini-batches
+        drawn in one call (uniformly with replacement, as one call per batch would). Returns
+        the count."""
+        due = int(self.credit)
+        if due < 1:
+            return 0
+        samples = self.buffer.sample(due * self.batch_size)
+        for i in range(due):
+            self.last_loss = self.update(samples[i * self.batch_size : (i + 1) * self.batch_size])
+        self.credit -= due
+        return due
 
     # ---------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
@@ -275,6 +318,13 @@ class DoubleDQN:
 
 
 _REPLAY_FORMAT = "navhrl-replay-1"
+
+#: the TD-error distances of ``DQNLoss`` (``loss_function``), reduced by the mean
+_DISTANCES = {
+    "l2": lambda q, y: F.mse_loss(q, y),
+    "smooth_l1": lambda q, y: F.smooth_l1_loss(q, y),
+    "l1": lambda q, y: F.l1_loss(q, y),
+}
 
 
 def _advice(checkpoint: Path) -> str:
