@@ -55,6 +55,8 @@ paths:
 pipeline:
   baseline_agent: ddqn      # conf/agent/<name>.yaml trained next to `agent` for comparison
                             # (the main agent's values with that file's changes; null: none)
+  parallel: true            # train the baseline in a second process beside the main agent, each
+                            # with half of `threads` (or of the cores); its log: navigate.log
 
 hydra:
   run:

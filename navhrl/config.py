@@ -13,7 +13,6 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from navhrl.collectors.exploration import ExplorationSpec as ExploreConfig
 from navhrl.envs.layouts import LAYOUTS, Layout
 
 __all__ = [
@@ -44,6 +43,35 @@ class WorldConfig:
     start: Any = None
     target: Any = None
     wall_height: float = 10.0
+
+
+@dataclass
+class ExploreConfig:
+    """What the exploration collects (``explore`` group; :mod:`navhrl.collectors.exploration`
+    calls it ``ExplorationSpec``); the numbers of Section 5.2 by default."""
+
+    turning_frames: int = 8000
+    forward_frames: int = 10000
+    random_walk_frames: int = 0
+    robots: int = 64
+    seed: int = 0
+    speed: float = 0.4
+    wall_offset: float = 1.0
+    run_steps: list[int] = field(default_factory=lambda: [10, 60])
+    turn_deg: list[float] = field(default_factory=lambda: [360.0, 720.0])
+    turn_rate_deg: float = 90.0
+    heading_jitter_deg: float = 1.0
+    momentum: float = 0.55
+    arc_deg: float = 320.0
+
+    def __post_init__(self) -> None:
+        for name in ("turning_frames", "forward_frames", "random_walk_frames"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.turning_frames + self.forward_frames + self.random_walk_frames == 0:
+            raise ValueError("an exploration must collect at least one frame")
+        if self.robots < 1:
+            raise ValueError(f"robots must be >= 1, got {self.robots}")
 
 
 @dataclass
@@ -230,6 +258,7 @@ class TrackingConfig:
 @dataclass
 class PipelineConfig:
     baseline_agent: Any = "ddqn"
+    parallel: bool = True
 
 
 @dataclass

@@ -1,15 +1,20 @@
 """Pipeline stages run by the ``navhrl`` app; each takes the composed config and a run folder.
 
-``stage=all`` (the default) runs explore -> cells -> maps -> navigate (``agent``, then the
+``stage=all`` (the default) runs explore -> cells -> maps -> navigate (``agent``, and the
 ``pipeline.baseline_agent`` for comparison) -> report, each stage in its own sub-folder of the
-run folder; every stage loads what the earlier ones cached under ``paths.cache_dir``.
+run folder; every stage loads what the earlier ones cached under ``paths.cache_dir``. With
+``pipeline.parallel`` the baseline trains in a second process beside the main agent, each with
+half the threads.
 """
 
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +26,8 @@ from navhrl.io import write_json
 from navhrl.stages.cells import cells_stage
 from navhrl.stages.explore import explore_stage
 from navhrl.stages.maps import maps_stage
-from navhrl.stages.navigate import navigate_stage
-from navhrl.tracking import Tracker, log_metrics, log_summary, sweep_group, tracking
+from navhrl.stages.navigate import navigate_stage, navigation_setup
+from navhrl.tracking import Recording, Tracker, log_metrics, log_summary, sweep_group, tracking
 from navhrl.validation import validate_config
 
 __all__ = ["STAGES", "run_stage", "run_pipeline", "baseline_config"]
@@ -47,14 +52,62 @@ def run_pipeline(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     summaries: dict[str, Any] = {}
     for name in ("explore", "cells", "maps"):
         summaries[name] = _timed(name, STAGES[name], cfg, run_dir / name)
-    for agent_cfg in agents:
-        name = f"navigate-{agent_cfg.agent.kind}"
-        summaries[name] = _timed(name, navigate_stage, agent_cfg, run_dir / name)
+    threads = cfg.threads if cfg.threads is not None else os.cpu_count() or 1
+    if len(agents) == 2 and cfg.pipeline.parallel and threads >= 2:
+        summaries.update(_navigate_side_by_side(agents, run_dir, int(threads)))
+    else:
+        for agent_cfg in agents:
+            name = f"navigate-{agent_cfg.agent.kind}"
+            summaries[name] = _timed(name, navigate_stage, agent_cfg, run_dir / name)
     summaries["report"] = _timed("report", report_stage, cfg, run_dir)
     page = summaries["report"]["html"]
     log.info("report: %s", page)
     print(f"navhrl: report written to {page}")
     return summaries
+
+
+def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int) -> dict[str, Any]:
+    """The main agent here and the baseline in a spawned process, ``threads // 2`` torch
+    threads each (the pose-grid cache is built first, with all of them); the baseline's metrics
+    are recorded there and replayed to this job's tracker when it ends."""
+    navigation_setup(agents[0])  # builds the shared pose-grid cache once
+    main, baseline = agents
+    names = [f"navigate-{a.agent.kind}" for a in agents]
+    half = max(1, threads // 2)
+    previous = torch.get_num_threads()
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=context) as pool:
+        container = OmegaConf.to_container(baseline, resolve=True)
+        future = pool.submit(_navigate_in_process, container, str(run_dir / names[1]), half)
+        torch.set_num_threads(half)
+        try:
+            summaries = {names[0]: _timed(names[0], navigate_stage, main, run_dir / names[0])}
+        finally:
+            torch.set_num_threads(previous)
+        summary, recording = future.result()
+    recording.replay()
+    summaries[names[1]] = summary
+    return summaries
+
+
+def _navigate_in_process(
+    container: dict[str, Any], run_dir: str, threads: int
+) -> tuple[dict[str, Any], Recording]:
+    """A navigation stage in a worker process: its log in ``run_dir/navigate.log``, its
+    metrics recorded for the parent job's tracker."""
+    cfg = OmegaConf.create(container)
+    folder = Path(run_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(folder / "navigate.log")
+    handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+    logging.getLogger().addHandler(handler)
+    logging.getLogger().setLevel(logging.INFO)
+    torch.set_num_threads(threads)
+    torch.manual_seed(cfg.seed)
+    recording = Recording()
+    with tracking(recording):
+        summary = _timed(folder.name, navigate_stage, cfg, folder)
+    return summary, recording
 
 
 def _timed(

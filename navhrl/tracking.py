@@ -19,14 +19,22 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Tracker", "tracking", "log_metrics", "log_figures", "log_summary", "MODES"]
+__all__ = [
+    "MODES",
+    "Recording",
+    "Tracker",
+    "log_figures",
+    "log_metrics",
+    "log_summary",
+    "tracking",
+]
 
 log = logging.getLogger(__name__)
 
 MODES = ("offline", "online", "disabled")
 CSV_FIELDS = ("time", "stage", "step", "key", "value")
 
-_active: Tracker | None = None
+_active: Tracker | Recording | None = None
 
 
 def _flat(values: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
@@ -128,8 +136,35 @@ class Tracker:
             self.run = None
 
 
+class Recording:
+    """A stand-in tracker that keeps every call, for a stage run in another process: the
+    calls travel back with its result and :meth:`replay` hands them to the job's tracker."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, tuple]] = []
+
+    def log(self, stage: str, metrics: Mapping[str, Any], step: int | None = None) -> None:
+        self.calls.append(("log", (stage, dict(_flat(metrics)), step)))
+
+    def log_figures(self, stage: str, paths: list[str | Path]) -> None:
+        self.calls.append(("log_figures", (stage, [str(p) for p in paths])))
+
+    def log_summary(self, stage: str, summary: Mapping[str, Any]) -> None:
+        self.calls.append(("log_summary", (stage, dict(_flat(summary)))))
+
+    def finish(self, failed: bool = False) -> None:
+        pass
+
+    def replay(self, tracker: Tracker | None = None) -> None:
+        """Send the recorded calls to ``tracker`` (default: the active one), in order."""
+        target = tracker if tracker is not None else _active
+        if target is not None:
+            for method, args in self.calls:
+                getattr(target, method)(*args)
+
+
 @contextmanager
-def tracking(tracker: Tracker) -> Iterator[Tracker]:
+def tracking(tracker: Tracker | Recording) -> Iterator[Tracker | Recording]:
     """Make ``tracker`` the one the stages report to, and close it at the end."""
     global _active
     previous, _active = _active, tracker

@@ -17,12 +17,10 @@ import typing
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from navhrl.config import NavhrlConfig, layout_fields
 from navhrl.envs.layouts import Layout
-from navhrl.envs.world import World
 
 __all__ = ["ConfigError", "validate_config", "STAGE_NAMES"]
 
@@ -255,6 +253,10 @@ def _check_keys(cfg: DictConfig) -> None:
 
 # ------------------------------------------------------------------ device, world, data
 def _check_device(value: Any) -> None:
+    if str(value) == "cpu":
+        return
+    import torch  # only for another device than the CPU: the other checks run without torch
+
     try:
         device = torch.device(str(value))
     except (RuntimeError, TypeError):
@@ -295,19 +297,15 @@ def _check_world(cfg: DictConfig) -> None:
         layout = Layout.from_config({**fields, "start": anchor, "target": anchor})
     except (ValueError, TypeError, IndexError) as err:
         raise ConfigError("world", cfg.world.layout, str(err)) from None
-    world = World(layout, device="cpu")
     radius = _select(cfg, "env.body_radius")
     radius = float(radius) if _is_num(radius) else 0.0
     for label, (x, y) in points.items():
-        _check_point(world, layout, f"world.{label}", (x, y), radius)
+        _check_point(layout, f"world.{label}", (x, y), radius)
 
 
-def _check_point(
-    world: World, layout: Layout, key: str, point: tuple[float, float], radius: float
-) -> None:
+def _check_point(layout: Layout, key: str, point: tuple[float, float], radius: float) -> None:
     x, y = point
-    pos = torch.tensor([[x, y]], dtype=torch.float32)
-    if not bool(world.is_free(pos)[0]):
+    if not layout.is_free(point):
         for box in layout.boxes:
             if box[0] <= x <= box[2] and box[1] <= y <= box[3]:
                 allowed = f"a free position: it lies inside the obstacle {list(box)}"
@@ -315,7 +313,7 @@ def _check_point(
         x0, y0, x1, y1 = layout.bounds
         allowed = f"a position inside the arena (x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}])"
         raise ConfigError(key, [x, y], allowed)
-    clearance = float(world.clearance(pos)[0])
+    clearance = layout.clearance(point)
     if clearance <= radius:
         allowed = (
             f"a position farther than env.body_radius={radius:g} from every wall and obstacle "
@@ -391,6 +389,6 @@ def validate_config(cfg: DictConfig) -> DictConfig:
     _check_device(cfg.device)
     _check_world(cfg)
     _check_hd_gwr(cfg)
-    _check_encoder(cfg)
     _check_dataset_sizes(cfg)
+    _check_encoder(cfg)  # last: the only check that imports torch (it builds the network)
     return cfg

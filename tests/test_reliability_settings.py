@@ -117,6 +117,28 @@ def test_the_app_fails_before_any_stage_runs(tmp_path) -> None:
     assert not made & {"explore", "cells", "maps", "summary.json", "pipeline.json"}
 
 
+def test_the_start_up_checks_run_without_torch() -> None:
+    """What the app imports before it rejects a setting is light (Hydra, gymnasium, the
+    schema, plain-Python geometry): a bad world or range fails before torch loads (only the
+    encoder's check, the last, builds a network)."""
+    code = (
+        "import sys\n"
+        "from navhrl.cli import compose_config\n"
+        "from navhrl.validation import ConfigError, validate_config\n"
+        "for bad in (['world.start=[0.3,6]'], ['agent.gamma=2'], ['world.target=[22,19]']):\n"
+        "    try:\n"
+        "        validate_config(compose_config(bad))\n"
+        "    except ConfigError:\n"
+        "        pass\n"
+        "    else:\n"
+        "        raise SystemExit(f'{bad} passed')\n"
+        "print(sorted(m for m in ('torch', 'tensordict', 'torchrl') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"
+
+
 def test_errors_survive_a_launcher_process_boundary() -> None:
     """A sweep's launcher (joblib, submitit) pickles a job's exception to report it."""
     import pickle

@@ -74,3 +74,28 @@ def test_sample_free_respects_margin() -> None:
     pos = world.sample_free(500, 5.0, torch.Generator().manual_seed(0))
     assert pos.shape == (500, 2)
     assert (world.clearance(pos) >= 5.0 - 1e-5).all()
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_layout_clearance_in_plain_python_equals_the_world_s(name) -> None:
+    """The start-up checks measure clearance without torch (``Layout.clearance``): the same
+    distances as ``World.clearance``, with the same sign, at random points and at known ones."""
+    layout = LAYOUTS[name]
+    world = World(layout)
+    x0, y0, x1, y1 = layout.bounds
+    g = torch.Generator().manual_seed(0)
+    points = torch.rand(400, 2, generator=g) * torch.tensor([x1 - x0 + 4, y1 - y0 + 4])
+    points += torch.tensor([x0 - 2, y0 - 2])
+    expected = world.clearance(points)
+    got = torch.tensor([layout.clearance(tuple(p)) for p in points.tolist()])
+    assert torch.allclose(got, expected, atol=1e-4)
+    assert layout.clearance(layout.start) == pytest.approx(float(world.clearance(
+        torch.tensor([layout.start]))[0]), abs=1e-5)  # fmt: skip
+
+
+def test_layout_clearance_known_values() -> None:
+    layout = LAYOUTS["two_boxes"]  # 60 x 40, boxes (18, 14, 26, 24) and (36, 16, 44, 26)
+    assert layout.clearance((6.0, 6.0)) == pytest.approx(6.0)
+    assert layout.clearance((30.0, 20.0)) == pytest.approx(4.0)  # between the boxes
+    assert layout.clearance((22.0, 19.0)) == pytest.approx(-4.0)  # inside a box: 4 to its side
+    assert layout.clearance((-1.0, 20.0)) == pytest.approx(-1.0)  # outside the arena

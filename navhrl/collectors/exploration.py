@@ -20,7 +20,6 @@ import math
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
+from navhrl.config import ExploreConfig as ExplorationSpec
 from navhrl.envs.motion import PHASES, PhaseSeparatedWalk, RatWalk
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.io import (
@@ -44,35 +44,6 @@ __all__ = ["ExplorationSpec", "collect_exploration", "save_dataset", "load_datas
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 2  # bump whenever the same config would produce different frames
-
-
-@dataclass
-class ExplorationSpec:
-    """What to collect; the numbers of Section 5.2 by default (also the ``explore`` config
-    schema, see :mod:`navhrl.config`)."""
-
-    turning_frames: int = 8000
-    forward_frames: int = 10000
-    random_walk_frames: int = 0
-    robots: int = 64
-    seed: int = 0
-    speed: float = 0.4
-    wall_offset: float = 1.0
-    run_steps: list[int] = field(default_factory=lambda: [10, 60])
-    turn_deg: list[float] = field(default_factory=lambda: [360.0, 720.0])
-    turn_rate_deg: float = 90.0
-    heading_jitter_deg: float = 1.0
-    momentum: float = 0.55
-    arc_deg: float = 320.0
-
-    def __post_init__(self) -> None:
-        for name in ("turning_frames", "forward_frames", "random_walk_frames"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.turning_frames + self.forward_frames + self.random_walk_frames == 0:
-            raise ValueError("an exploration must collect at least one frame")
-        if self.robots < 1:
-            raise ValueError(f"robots must be >= 1, got {self.robots}")
 
 
 def _segments(robot: torch.Tensor, step: torch.Tensor) -> torch.Tensor:

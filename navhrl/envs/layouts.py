@@ -7,6 +7,7 @@ block the straight line from the lower-left start to the upper-right target (Fig
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -71,6 +72,29 @@ class Layout:
         ys = [p[1] for p in self.boundary]
         return min(xs), min(ys), max(xs), max(ys)
 
+    def segments(self) -> list[tuple[float, float, float, float]]:
+        """Every wall as ``(x0, y0, x1, y1)``: the boundary's edges, the extra walls, the
+        boxes' sides."""
+        n = len(self.boundary)
+        edges = [(*self.boundary[i], *self.boundary[(i + 1) % n]) for i in range(n)]
+        sides = []
+        for x0, y0, x1, y1 in self.boxes:
+            corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+            sides += [(*corners[i], *corners[(i + 1) % 4]) for i in range(4)]
+        return [*edges, *self.walls, *sides]
+
+    def is_free(self, point: Sequence[float]) -> bool:
+        """Inside the arena (its boundary included) and not strictly inside a box."""
+        x, y = point
+        in_box = any(b[0] < x < b[2] and b[1] < y < b[3] for b in self.boxes)
+        return _inside_polygon(point, self.boundary) and not in_box
+
+    def clearance(self, point: Sequence[float]) -> float:
+        """Distance from ``point`` to the nearest wall; negative where it is not free (the
+        plain-Python twin of :meth:`navhrl.envs.World.clearance`, for checks without torch)."""
+        distance = min(_segment_distance(point, seg) for seg in self.segments())
+        return distance if self.is_free(point) else -distance
+
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> Layout:
         """Build a layout from a (Hydra) mapping with the fields of this class."""
@@ -88,6 +112,16 @@ class Layout:
             start=tuple(float(v) for v in cfg.get("start", (6.0, 6.0))),
             target=tuple(float(v) for v in cfg.get("target", (54.0, 34.0))),
         )
+
+
+def _segment_distance(point: Sequence[float], segment: Sequence[float]) -> float:
+    """Euclidean distance from ``point`` to the segment ``(x0, y0, x1, y1)``."""
+    x, y = point
+    x0, y0, x1, y1 = segment
+    dx, dy = x1 - x0, y1 - y0
+    t = ((x - x0) * dx + (y - y0) * dy) / (dx * dx + dy * dy)
+    t = min(1.0, max(0.0, t))
+    return math.hypot(x - x0 - t * dx, y - y0 - t * dy)
 
 
 def _inside_polygon(point: Sequence[float], polygon: Sequence[Sequence[float]]) -> bool:
