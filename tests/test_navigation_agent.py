@@ -139,6 +139,8 @@ def test_learn_spends_the_credit_in_whole_batches() -> None:
     assert learner.learn() == 3 and learner.updates == 3 and learner.credit == pytest.approx(0.0)
     assert not all(torch.equal(a, b) for a, b in zip(before, learner.online_params, strict=True))
     assert learner.learn() == 0
+    learner.extend(_batch(10), credited=4)  # relabeled copies stored with them earn nothing
+    assert learner.credit == pytest.approx(1.2) and len(learner.buffer) == 20
 
 
 def test_learner_updates_and_copies_target_every_c_steps() -> None:

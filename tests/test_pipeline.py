@@ -29,12 +29,14 @@ def _json(path: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def pipeline_runs(tmp_path_factory) -> tuple[Path, Path]:
-    """`navhrl debug=smoke` twice with one cache: the first run makes everything, the second
-    finds every stage's artefact in the cache."""
+    """`navhrl debug=smoke` twice with one cache: the first run makes everything (the two
+    agents side by side, `pipeline.parallel`), the second, one agent after the other, finds
+    every stage's artefact in the cache."""
     root = tmp_path_factory.mktemp("pipeline")
     runs = root / "first", root / "second"
-    for run in runs:
-        _run(["debug=smoke", f"paths.cache_dir={root}/cache", f"hydra.run.dir={run}"])
+    for run, parallel in zip(runs, ("true", "false"), strict=True):
+        _run(["debug=smoke", f"paths.cache_dir={root}/cache", f"hydra.run.dir={run}",
+              f"pipeline.parallel={parallel}", "threads=2"])  # fmt: skip
     return runs
 
 
@@ -60,6 +62,8 @@ def test_main_job_runs_every_stage_and_writes_the_report(pipeline_runs) -> None:
     # the baseline is the same schedule with the flat agent
     assert hrl["table2"]["episodes"] == ddqn["table2"]["episodes"] == 12
     assert (hrl["paradigm"], ddqn["paradigm"]) == ("HRL-6", "D-DQN")
+    # the baseline trained in its own process, with its own log
+    assert "final evaluation" in (run / "navigate-ddqn" / "navigate.log").read_text()
 
 
 def test_main_job_tracks_to_csv_and_offline_wandb(pipeline_runs) -> None:

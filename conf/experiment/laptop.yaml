@@ -3,7 +3,9 @@
 # in <= 20 minutes on a 2-core laptop, same world, camera, network geometry and rewards as the
 # paper, fewer frames and episodes. `experiment=paper` restores the paper's sizes.
 explore:
-  turning_frames: 2500        # paper: 8000
+  turning_frames: 8000        # the paper's: with 2500 (284 turns) the place cells' k-NN position
+                              # error was 5.37 units against 0.60, and 6% of live episodes from
+                              # random starts reached the target against 30% (docs/findings.md)
   forward_frames: 2500        # paper: 10000
   random_walk_frames: 1500    # paper-like baseline of Figure 6a (8000 at paper scale)
 encoder:
@@ -19,7 +21,7 @@ agent:                        # the same recipe, a shorter run with fewer update
   episodes: 3000              # a 3000-episode run (paper: 44,000)
   cache_spacing: 0.5          # pose-grid cache step (interpolated; paper scale: 0.25)
   phase1_episodes: 300        # 10% of the run, as 2000 of ~20,000 would be
-  eval_every: 150
+  eval_every: 300             # 11 greedy evaluations of 64 episodes (each up to 64,000 steps)
   checkpoint_every: 150
   final_eval_episodes: 64     # per setting of the live final evaluation (paper scale: 256); a
                               # robot that never arrives costs 1000 rendered and encoded frames

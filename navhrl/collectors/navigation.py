@@ -602,17 +602,16 @@ class NavigationTrainer:
         start = time.perf_counter()
         info, self._obs = self._step(self.env, self._obs, self.tracker, True, self.repeat)
         phase = self.phase
-        if self.repeat is not None:
-            self.low.extend(info["decisions"])
-        else:
-            self.low.extend(self._low_transitions(info))
-        if self.hindsight:
+        own = info["decisions"] if self.repeat is not None else self._low_transitions(info)
+        if self.hindsight:  # stored after the robots' own transitions, in the same call
             relabeled = (
                 self._decision_hindsight(info)
                 if self.repeat is not None
                 else self._hindsight_transitions(info)
             )
-            self.low.extend(relabeled, credit=False)
+            self.low.extend(torch.cat([own, relabeled]), credited=own.shape[0])
+        else:
+            self.low.extend(own)
         if self.hierarchical:
             self._count_options(info, self._options)
             high = info["high"].exclude("pc_node")

@@ -181,17 +181,23 @@ class DoubleDQN:
         return out["action"]
 
     # ---------------------------------------------------------------- learning
-    def extend(self, transitions: TensorDictBase, credit: bool = True) -> None:
+    def extend(
+        self, transitions: TensorDictBase, credit: bool = True, credited: int | None = None
+    ) -> None:
         """Store transitions (``[n]``: ``in_keys``, ``action``, ``("next", in_keys | reward |
         done | terminated)``, optionally ``steps_to_next_obs``); with ``credit`` (and once the
-        memory holds ``warmup`` transitions) they also earn updates for :meth:`learn`."""
+        memory holds ``warmup`` transitions) they also earn updates for :meth:`learn`: all of
+        them, or the first ``credited`` (e.g. a step's own transitions, not their relabeled
+        copies)."""
         n = transitions.shape[0]
         if n == 0:
             return
         self.buffer.extend(transitions.to(self.device))
         self.transitions += n
-        if credit and len(self.buffer) >= self.warmup:
-            self.credit += self.updates_per_transition * n
+        earning = n if credited is None else min(int(credited), n)
+        # warm once the earning transitions are in (as if the rest were stored after them)
+        if credit and len(self.buffer) - (n - earning) >= self.warmup:
+            self.credit += self.updates_per_transition * earning
 
     def td_loss(self, batch: TensorDictBase) -> torch.Tensor:
         """The Double-DQN loss of ``batch``, as ``DQNLoss(double_dqn=True)`` with the TD(0)
