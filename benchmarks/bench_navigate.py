@@ -32,7 +32,6 @@ from torch.nn import functional as F
 
 from benchmarks.common import median_seconds, report
 from navhrl.cli import compose_config
-from navhrl.losses.ddqn import DoubleDQN
 from navhrl.modules.qnets import H_DQN, L_DQN
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import make_renderer
@@ -44,6 +43,7 @@ from navhrl.stages.navigate import (
     make_trainer,
     pose_cache,
 )
+from navhrl.trainers.learner import DoubleDQN
 
 
 def latency_rows(net, gwr, renderer, n_cells: int, repeats: int) -> list[dict]:

@@ -69,7 +69,8 @@ def run_pipeline(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
 def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int) -> dict[str, Any]:
     """The main agent here and the baseline in a spawned process, ``threads // 2`` torch
     threads each (the pose-grid cache is built first, with all of them); the baseline's metrics
-    are recorded there and replayed to this job's tracker when it ends."""
+    are recorded there and replayed to this job's tracker when it ends, its progress is in its
+    log."""
     navigation_setup(agents[0])  # builds the shared pose-grid cache once
     main, baseline = agents
     names = [f"navigate-{a.agent.kind}" for a in agents]
@@ -78,6 +79,7 @@ def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(1, mp_context=context) as pool:
         container = OmegaConf.to_container(baseline, resolve=True)
+        container["progress"] = False  # one progress bar on the terminal, the main agent's
         future = pool.submit(_navigate_in_process, container, str(run_dir / names[1]), half)
         torch.set_num_threads(half)
         try:

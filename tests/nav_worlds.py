@@ -14,10 +14,10 @@ import torch
 from torch import nn
 from torchrl.envs import TransformedEnv
 
-from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs import Layout, PanoramaRenderer, World
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.trainers.navigation import NavigationTrainer
 from navhrl.transforms import MapTransform
 
 CORRIDOR = Layout(

@@ -10,9 +10,9 @@ import math
 import pytest
 import torch
 
-from navhrl.collectors.action_repeat import ActionRepeat, hindsight_reward
-from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.envs import World
+from navhrl.trainers.action_repeat import ActionRepeat, hindsight_reward
+from navhrl.trainers.navigation import NavigationTrainer
 from tests.nav_worlds import CORRIDOR, build_trainer, coordinate_cache, env_factory, small_agent
 
 GAMMA = 0.99  # small_agent's discount (the paper's)

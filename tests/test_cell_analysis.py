@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from navhrl.cell_analysis import entropies, knn_decoding_error, pose_grid, separation
 from navhrl.envs import World
+from navhrl.stages.cells_analysis import entropies, knn_decoding_error, pose_grid, separation
 
 P, D = 50, 36
 

@@ -11,12 +11,12 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.transforms import Transform
 
-from navhrl.collectors.navigation import NavigationTrainer
-from navhrl.collectors.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 from navhrl.envs import World
-from navhrl.losses.ddqn import DoubleDQN
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.stages.navigate import make_trainer
+from navhrl.trainers.learner import DoubleDQN
+from navhrl.trainers.navigation import NavigationTrainer
+from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 from tests.nav_worlds import (
     CORRIDOR,
     RECIPE_RULES,

@@ -10,13 +10,13 @@ import torch
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
-from navhrl.collectors.state_io import load_tree, save_tree
 from navhrl.envs import PanoramaRenderer, RatLabEnv, World
 from navhrl.envs.navigation_env import NavigationEnv, compass_index
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.io import DamagedFileError
 from navhrl.modules import GWR, HierarchicalSFA
+from navhrl.state_io import load_tree, save_tree
+from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
 from navhrl.transforms import EncoderTransform, MapTransform
 from tests.nav_worlds import CORRIDOR, build_trainer, coordinate_cache, env_factory, small_agent
 

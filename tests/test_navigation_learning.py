@@ -19,16 +19,16 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import Compose, TransformedEnv
 
-from navhrl.cell_analysis import encode_frames
 from navhrl.collectors.exploration import ExplorationSpec, collect_exploration
-from navhrl.collectors.navigation import NavigationTrainer
 from navhrl.config import AgentConfig, AgentRewardsConfig, LevelConfig
 from navhrl.envs import PanoramaRenderer, World
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.modules import GWR, HierarchicalSFA
-from navhrl.nav_analysis import node_mean_cells
+from navhrl.stages.cells_analysis import encode_frames
 from navhrl.stages.navigate import env_factory, final_evaluation, make_trainer
+from navhrl.stages.navigate_analysis import node_mean_cells
+from navhrl.trainers.navigation import NavigationTrainer
 from navhrl.transforms import EncoderTransform, MapTransform
 from tests.nav_worlds import CORRIDOR
 

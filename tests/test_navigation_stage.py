@@ -14,15 +14,15 @@ from hydra import compose, initialize_config_dir
 
 from navhrl.cli import CONFIG_DIR
 from navhrl.config import AgentConfig, register_configs
-from navhrl.nav_analysis import (
+from navhrl.pipeline import STAGES
+from navhrl.stages.navigate import agent_config
+from navhrl.stages.navigate_analysis import (
     convergence_episode,
     node_mean_cells,
     table1_columns,
     table1_markdown,
     table2_row,
 )
-from navhrl.pipeline import STAGES
-from navhrl.stages.navigate import agent_config
 
 register_configs()
 

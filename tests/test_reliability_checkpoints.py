@@ -23,11 +23,11 @@ from navhrl.checkpoints import (
     verify_checkpoint,
     write_checkpoint,
 )
-from navhrl.collectors.navigation import NavigationTrainer
-from navhrl.collectors.state_io import load_tree, save_tree
 from navhrl.envs import World
 from navhrl.io import DamagedFileError
-from navhrl.losses.ddqn import DoubleDQN
+from navhrl.state_io import load_tree, save_tree
+from navhrl.trainers.learner import DoubleDQN
+from navhrl.trainers.navigation import NavigationTrainer
 from tests.nav_worlds import CORRIDOR, coordinate_cache, env_factory, small_agent
 
 

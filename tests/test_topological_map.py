@@ -11,13 +11,13 @@ import torch
 from navhrl.checkpoints import load_module, save_module
 from navhrl.envs.layouts import Layout
 from navhrl.envs.world import World
-from navhrl.map_analysis import (
+from navhrl.modules import TopologicalMap
+from navhrl.stages.maps_analysis import (
     edge_geometry,
     orientation_error,
     preferred_headings,
     region_contact,
 )
-from navhrl.modules import TopologicalMap
 
 
 def _ring_cells(n: int = 1500, dim: int = 20, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:

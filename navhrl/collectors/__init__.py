@@ -1,1 +1,1 @@
-"""Data collectors."""
+"""Data collectors: the phase-separated exploration that makes the cells' training data."""

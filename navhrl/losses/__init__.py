@@ -1,5 +1,5 @@
-"""Losses and learners: the Double-DQN learner of one level (Section 4.3, Eq. 6-7)."""
+"""Losses: the Double-DQN loss of each level (Section 4.3, Eq. 6-7)."""
 
-from navhrl.losses.ddqn import DoubleDQN
+from navhrl.losses.ddqn import DISTANCES, double_dqn_loss
 
-__all__ = ["DoubleDQN"]
+__all__ = ["DISTANCES", "double_dqn_loss"]

@@ -1,359 +1,58 @@
-"""One level of the agent: a Double-DQN learner built from TorchRL parts (Section 4.3, Eq. 6-7).
+"""The Double-DQN loss of Eq. 6-7 on the tensors of a sampled batch (Section 4.3).
 
-:class:`DoubleDQN` bundles, for one Q-network:
-
-* the greedy policy ``QValueActor`` and the epsilon-greedy policy (``EGreedyModule``, linear
-  annealing from ``eps_init`` to ``eps_end`` over ``eps_anneal`` calls of :meth:`anneal`: the
-  trainer calls it once per finished training episode);
-* ``DQNLoss(double_dqn=True, delay_value=True)`` with a TD(0) value estimator of discount
-  ``gamma``: the online network picks ``argmax_a' Q(s', a'; theta)``, the target network
-  evaluates it, ``y = r + gamma^n * (1 - terminated) * Q(s', a*; theta^-)``;
-* the target network copied from the online one every ``target_update`` optimiser steps
-  (``HardUpdate``), an Adam optimiser, and a ``TensorDictReplayBuffer`` over a
-  ``LazyTensorStorage`` with its own generator.
-
-Options (the high level, Eq. 4/6): a transition that took ``M`` low-level steps carries
-``steps_to_next_obs = M``. TorchRL's ``TD0Estimator.value_estimate`` reads that key and discounts
-the bootstrap by ``gamma ** steps_to_next_obs`` per sample (the hook the ``MultiStep`` transform
-uses), so the option target is ``R + gamma^M * Q(s_M, g*; theta^-)`` with no custom estimator.
-Transitions without the key are discounted by ``gamma`` (``n = 1``, the low level).
-
-Training does not run ``DQNLoss``'s forward: :meth:`DoubleDQN.td_loss` computes the same loss
-from the sampled tensors with the same online and target parameters (a target module is bound to
-the loss's ``target_value_network_params``, which ``HardUpdate`` copies into in place), without
-the per-call TensorDict work that costs ``DQNLoss`` about 5x the arithmetic on a CPU
-(tests check both give the same loss and gradients).
-
-Updates follow a replay ratio: every stored transition adds ``updates_per_transition`` to an
-update credit and :meth:`learn` runs one optimiser step (one mini-batch of ``batch_size``) per
-whole credit. ``updates_per_transition = 1`` with ``batch_size = 32`` is Algorithm 1 (one update
-after every stored transition); batched envs may use fewer but larger updates.
+``double_dqn_loss`` is what TorchRL's ``DQNLoss(double_dqn=True, delay_value=True)`` with its
+TD(0) estimator computes, written on the batch's tensors so that an update costs little more than
+its arithmetic: ``mean(distance(Q(s, a), y))`` with ``y = r + gamma^n (1 - terminated)
+Q(s', argmax_{a' allowed} Q(s', a'); theta^-)``. ``n`` is the transition's ``steps_to_next_obs``
+(an option's length, Eq. 4/6; 1 without the key), as in TorchRL's estimator.
 """
 
 from __future__ import annotations
 
-import copy
-import logging
-from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
+from collections.abc import Callable, Sequence
 
 import torch
-from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictSequential
-from torch import nn
+from tensordict import TensorDictBase
+from torch import Tensor, nn
 from torch.nn import functional as F
-from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.modules import EGreedyModule, QValueActor
-from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
-from navhrl.collectors.state_io import load_tree, save_tree
-from navhrl.io import read_json, read_memmap_tensordict
+__all__ = ["DISTANCES", "double_dqn_loss"]
 
-__all__ = ["DoubleDQN"]
-
-log = logging.getLogger(__name__)
-
-
-class DoubleDQN:
-    """Double-DQN learner of one level (or of the flat baseline).
-
-    Args:
-        qnet: maps the tensors under ``in_keys`` to Q-values ``[..., n_actions]``.
-        in_keys: observation keys fed to ``qnet`` (``["place_cells"]`` or
-            ``["place_cells", "subgoal"]``).
-        n_actions: number of discrete actions (subgoals for the high level, 8 compass moves).
-        lr: Adam learning rate (paper: 5e-4 high, 1e-4 low).
-        gamma: discount (paper: 0.99).
-        buffer_size: replay memory capacity (paper: 3000 high, 8000 low).
-        batch_size: mini-batch size (paper: 32).
-        target_update: optimiser steps between target-network copies (``C``).
-        eps_init, eps_end, eps_anneal: epsilon-greedy schedule (paper: 1 -> 0.1).
-        updates_per_transition: replay ratio (Algorithm 1: 1).
-        warmup: transitions in memory before learning starts (default: ``batch_size``).
-        loss_function: ``"l2"`` (the squared TD error of Eq. 6-7) or ``"smooth_l1"``.
-        max_grad_norm: clip the gradient norm (``None``: no clipping, as in the paper).
-        device: device of the network and the replay memory.
-        seed: seed of the replay memory's sampling generator.
-        action_mask_key: a boolean key ``[..., n_actions]`` (True = allowed) read when acting
-            (greedy and random choices) and in the Double-DQN target (the online network's
-            ``argmax_a'`` at ``s'`` only over the actions allowed in ``s'``); ``None``: all
-            actions always allowed.
-    """
-
-    def __init__(
-        self,
-        qnet: nn.Module,
-        in_keys: Sequence[str],
-        n_actions: int,
-        *,
-        lr: float,
-        gamma: float = 0.99,
-        buffer_size: int = 8000,
-        batch_size: int = 32,
-        target_update: int = 1000,
-        eps_init: float = 1.0,
-        eps_end: float = 0.1,
-        eps_anneal: int = 1000,
-        updates_per_transition: float = 1.0,
-        warmup: int | None = None,
-        loss_function: str = "l2",
-        max_grad_norm: float | None = None,
-        device: torch.device | str = "cpu",
-        seed: int = 0,
-        action_mask_key: str | None = None,
-    ) -> None:
-        if not 0 < gamma <= 1:
-            raise ValueError(f"gamma must be in (0, 1], got {gamma}")
-        if updates_per_transition < 0:
-            raise ValueError(f"updates_per_transition must be >= 0, got {updates_per_transition}")
-        if loss_function not in _DISTANCES:
-            raise ValueError(
-                f"loss_function must be one of {sorted(_DISTANCES)}, got {loss_function!r}"
-            )
-        if eps_anneal < 1 or batch_size < 1 or buffer_size < batch_size:
-            raise ValueError(
-                f"need eps_anneal >= 1 and 1 <= batch_size <= buffer_size, got {eps_anneal}, "
-                f"{batch_size}, {buffer_size}"
-            )
-        self.device = torch.device(device)
-        self.n_actions = int(n_actions)
-        self.in_keys = list(in_keys)
-        self.action_mask_key = action_mask_key
-        self.act_keys = self.in_keys + ([action_mask_key] if action_mask_key else [])
-        self.spec = Categorical(self.n_actions, device=self.device)
-        self.qnet = qnet.to(self.device)
-        self.actor = QValueActor(
-            self.qnet, in_keys=self.in_keys, spec=self.spec, action_mask_key=action_mask_key
-        )
-        self.egreedy = EGreedyModule(
-            self.spec,
-            eps_init=eps_init,
-            eps_end=eps_end,
-            annealing_num_steps=int(eps_anneal),
-            action_mask_key=action_mask_key,
-        ).to(self.device)
-        self.policy = TensorDictSequential(self.actor, self.egreedy)
-        self.loss = DQNLoss(
-            self.actor,
-            loss_function=loss_function,
-            delay_value=True,
-            double_dqn=True,
-            action_space=self.spec,
-        )
-        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
-        self.gamma = float(gamma)
-        self.distance = _DISTANCES[loss_function]
-        # the target network as a plain module on the loss's own target parameters
-        target_actor = copy.deepcopy(self.actor)
-        self.loss.target_value_network_params.to_module(target_actor)
-        self.target_qnet = target_actor.module[0].module
-        self.online_params = [p for p in self.qnet.parameters() if p.requires_grad]
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr, foreach=True)
-        self.target = HardUpdate(self.loss, value_network_update_interval=int(target_update))
-        self.batch_size = int(batch_size)
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(int(buffer_size), device=self.device),
-            generator=torch.Generator(device=self.device).manual_seed(int(seed)),
-        )
-        self.updates_per_transition = float(updates_per_transition)
-        self.warmup = int(batch_size if warmup is None else warmup)
-        self.max_grad_norm = max_grad_norm
-        self.credit = 0.0
-        self.updates = 0
-        self.transitions = 0
-        self.last_loss = float("nan")
-
-    # ---------------------------------------------------------------- acting
-    @property
-    def epsilon(self) -> float:
-        return float(self.egreedy.eps)
-
-    def anneal(self, n: int = 1) -> None:
-        """Advance the epsilon schedule by ``n`` (finished training episodes)."""
-        if n > 0:
-            self.egreedy.step(int(n))
-
-    @torch.no_grad()
-    def act(self, td: TensorDictBase, explore: bool) -> torch.Tensor:
-        """Actions for a batch of observations: epsilon-greedy or greedy (``argmax Q``)."""
-        out = (self.policy if explore else self.actor)(td.select(*self.act_keys))
-        return out["action"]
-
-    # ---------------------------------------------------------------- learning
-    def extend(
-        self, transitions: TensorDictBase, credit: bool = True, credited: int | None = None
-    ) -> None:
-        """Store transitions (``[n]``: ``in_keys``, ``action``, ``("next", in_keys | reward |
-        done | terminated)``, optionally ``steps_to_next_obs``); with ``credit`` (and once the
-        memory holds ``warmup`` transitions) they also earn updates for :meth:`learn`: all of
-        them, or the first ``credited`` (e.g. a step's own transitions, not their relabeled
-        copies)."""
-        n = transitions.shape[0]
-        if n == 0:
-            return
-        self.buffer.extend(transitions.to(self.device))
-        self.transitions += n
-        earning = n if credited is None else min(int(credited), n)
-        # warm once the earning transitions are in (as if the rest were stored after them)
-        if credit and len(self.buffer) - (n - earning) >= self.warmup:
-            self.credit += self.updates_per_transition * earning
-
-    def td_loss(self, batch: TensorDictBase) -> torch.Tensor:
-        """The Double-DQN loss of ``batch``, as ``DQNLoss(double_dqn=True)`` with the TD(0)
-        estimator computes it: ``mean(distance(Q(s, a), y))``, ``y = r + gamma^n (1 -
-        terminated) Q(s', argmax_{a' allowed} Q(s', a'); theta^-)``, ``n`` the transition's
-        ``steps_to_next_obs`` (1 without it)."""
-        state = [batch.get(key) for key in self.in_keys]
-        following = [batch.get(("next", key)) for key in self.in_keys]
-        q = self.qnet(*state).gather(-1, batch.get("action").unsqueeze(-1)).squeeze(-1)
-        with torch.no_grad():
-            online = self.qnet(*following)
-            if self.action_mask_key is not None:
-                online = online.masked_fill(~batch.get(("next", self.action_mask_key)), -torch.inf)
-            best = online.argmax(-1, keepdim=True)
-            value = self.target_qnet(*following).gather(-1, best).squeeze(-1)
-            reward = batch.get(("next", "reward")).reshape(q.shape)
-            alive = ~batch.get(("next", "terminated")).reshape(q.shape)
-            steps = batch.get("steps_to_next_obs", None)
-            discount = self.gamma if steps is None else self.gamma ** steps.reshape(q.shape)
-            target = reward + discount * alive * value
-        return self.distance(q, target)
-
-    def update(self, batch: TensorDictBase) -> float:
-        """One optimiser step on ``batch``; returns the loss."""
-        loss = self.td_loss(batch)
-        self.optim.zero_grad(set_to_none=True)
-        loss.backward()
-        if self.max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(self.online_params, self.max_grad_norm, foreach=True)
-        self.optim.step()
-        self.target.step()
-        self.updates += 1
-        return float(loss.detach())
-
-    def learn(self) -> int:
-        """Spend the whole update credit: one mini-batch update per unit, all mini-batches
-        drawn in one call (uniformly with replacement, as one call per batch would). Returns
-        the count."""
-        due = int(self.credit)
-        if due < 1:
-            return 0
-        samples = self.buffer.sample(due * self.batch_size)
-        for i in range(due):
-            self.last_loss = self.update(samples[i * self.batch_size : (i + 1) * self.batch_size])
-        self.credit -= due
-        return due
-
-    # ---------------------------------------------------------------- checkpoints
-    def state_dict(self) -> dict[str, Any]:
-        """Networks (online + target), optimiser, epsilon, counters (not the replay memory: see
-        :meth:`save_buffer`)."""
-        return {
-            "loss": self.loss.state_dict(),
-            "optim": self.optim.state_dict(),
-            "egreedy": self.egreedy.state_dict(),
-            "target_counter": self.target.counter,
-            "credit": self.credit,
-            "updates": self.updates,
-            "transitions": self.transitions,
-            "last_loss": self.last_loss,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.loss.load_state_dict(state["loss"])
-        self.optim.load_state_dict(state["optim"])
-        self.egreedy.load_state_dict(state["egreedy"])
-        self.target.counter = int(state["target_counter"])
-        self.credit = float(state["credit"])
-        self.updates = int(state["updates"])
-        self.transitions = int(state["transitions"])
-        self.last_loss = float(state["last_loss"])
-
-    def save_buffer(self, path: str | Path) -> None:
-        """The replay memory, its write cursor and its sampling generator as one safetensors
-        file (tensors; the rest as JSON in its header, with a digest; no pickle). An empty
-        memory writes nothing."""
-        if not len(self.buffer):
-            return
-        storage = self.buffer.storage
-        state = self.buffer.state_dict()
-        rng_state, rng_device = state["_rng"]
-        tree = {
-            "format": _REPLAY_FORMAT,
-            "capacity": int(storage.max_size),
-            "rows": len(storage),
-            "data": storage.get(torch.arange(len(storage))).to_dict(),
-            "writer": self.buffer.writer.state_dict(),
-            "sampler": state["_sampler"],
-            "rng": rng_state,
-            "rng_device": str(rng_device),
-        }
-        save_tree(path, tree)
-
-    def load_buffer(self, path: str | Path) -> None:
-        """Restore :meth:`save_buffer`'s memory from ``path``, verified first. A missing file
-        means an empty memory; a folder ``path`` without its suffix is read as the TorchRL
-        ``dumps`` folder of older checkpoints (its tensors and JSON only: ``prefetch.pkl`` and
-        ``transform.t`` are never read)."""
-        path = Path(path)
-        legacy = path.with_suffix("")
-        if path.is_file():
-            tree = load_tree(path, _advice(path.parent))
-        elif legacy.is_dir():
-            tree = _read_torchrl_dump(legacy)
-        else:
-            return
-        self._restore_buffer(tree, path)
-
-    def _restore_buffer(self, tree: dict[str, Any], path: Path) -> None:
-        storage = self.buffer.storage
-        if tree.get("format") != _REPLAY_FORMAT or int(tree["capacity"]) != storage.max_size:
-            raise ValueError(
-                f"{path} holds a replay memory of capacity {tree.get('capacity')} (format "
-                f"{tree.get('format')!r}), this learner's has {storage.max_size}: use another "
-                "agent folder or agent.resume=false"
-            )
-        data = TensorDict(tree["data"], batch_size=[int(tree["rows"])]).to(self.device)
-        storage.set(torch.arange(data.shape[0]), data)
-        self.buffer.writer.load_state_dict(dict(tree["writer"]))
-        self.buffer.sampler.load_state_dict(dict(tree["sampler"]))
-        rng = torch.Generator(device=tree.get("rng_device") or self.device)
-        rng.set_state(tree["rng"])
-        self.buffer.set_rng(rng)
-
-
-_REPLAY_FORMAT = "navhrl-replay-1"
-
-#: the TD-error distances of ``DQNLoss`` (``loss_function``), reduced by the mean
-_DISTANCES = {
-    "l2": lambda q, y: F.mse_loss(q, y),
-    "smooth_l1": lambda q, y: F.smooth_l1_loss(q, y),
-    "l1": lambda q, y: F.l1_loss(q, y),
+#: the TD-error distances of ``DQNLoss``'s ``loss_function``, reduced by the mean
+DISTANCES: dict[str, Callable[[Tensor, Tensor], Tensor]] = {
+    "l2": F.mse_loss,
+    "smooth_l1": F.smooth_l1_loss,
+    "l1": F.l1_loss,
 }
 
 
-def _advice(checkpoint: Path) -> str:
-    return f"delete the checkpoint folder {checkpoint} to resume from an earlier one"
-
-
-def _read_torchrl_dump(folder: Path) -> dict[str, Any]:
-    """The replay memory of a TorchRL ``ReplayBuffer.dumps`` folder, read without unpickling:
-    the storage's memory-mapped tensors (each file's size checked), the writer's and the
-    storage's JSON and the generator state; ``prefetch.pkl`` and ``transform.t`` are ignored."""
-    advice = _advice(folder.parent)
-    length = int(read_json(folder / "storage" / "storage_metadata.json", advice)["len"])
-    data = read_memmap_tensordict(folder / "storage", advice)
-    writer = read_json(folder / "writer" / "metadata.json", advice)
-    rng = read_memmap_tensordict(folder / "rng_state", advice)["rng_state"]
-    log.warning("%s is a replay memory of an older navhrl (no digest): sizes checked", folder)
-    return {
-        "format": _REPLAY_FORMAT,
-        "capacity": int(data.shape[0]),
-        "rows": length,
-        "data": data[:length].clone().to_dict(),
-        "writer": {"_cursor": int(writer["cursor"]), "_write_count": int(writer["write_count"])},
-        "sampler": {},
-        "rng": rng.clone(),
-        "rng_device": None,
-    }
+def double_dqn_loss(
+    online: nn.Module,
+    target: nn.Module,
+    batch: TensorDictBase,
+    in_keys: Sequence[str],
+    gamma: float,
+    distance: str = "smooth_l1",
+    action_mask_key: str | None = None,
+) -> Tensor:
+    """The Double-DQN loss of ``batch`` (``in_keys``, ``action`` as an index, ``("next",
+    in_keys | reward | terminated)``, optionally ``steps_to_next_obs`` and ``("next",
+    action_mask_key)``, True where an action is allowed at ``s'``). ``online`` and ``target``
+    map the ``in_keys`` tensors, in order, to Q-values ``[B, n_actions]``."""
+    if distance not in DISTANCES:
+        raise ValueError(f"distance must be one of {sorted(DISTANCES)}, got {distance!r}")
+    state = [batch.get(key) for key in in_keys]
+    following = [batch.get(("next", key)) for key in in_keys]
+    q = online(*state).gather(-1, batch.get("action").unsqueeze(-1)).squeeze(-1)
+    with torch.no_grad():
+        choice = online(*following)
+        if action_mask_key is not None:
+            choice = choice.masked_fill(~batch.get(("next", action_mask_key)), -torch.inf)
+        best = choice.argmax(-1, keepdim=True)
+        value = target(*following).gather(-1, best).squeeze(-1)
+        reward = batch.get(("next", "reward")).reshape(q.shape)
+        alive = ~batch.get(("next", "terminated")).reshape(q.shape)
+        steps = batch.get("steps_to_next_obs", None)
+        discount = gamma if steps is None else gamma ** steps.reshape(q.shape)
+        y = reward + discount * alive * value
+    return DISTANCES[distance](q, y)

@@ -13,11 +13,12 @@ from omegaconf import DictConfig, OmegaConf
 from safetensors.torch import save_file
 from tensordict import TensorDict
 
-from navhrl.cell_analysis import entropies, knn_decoding_error, pose_grid, probe, separation
 from navhrl.checkpoints import load_module, save_module
 from navhrl.io import cache_lock, write_json
 from navhrl.modules import HierarchicalSFA
 from navhrl.modules.sfa import PAIRS
+from navhrl.stages.cells_analysis import entropies, knn_decoding_error, pose_grid, probe, separation
+from navhrl.stages.cells_figures import figure5, figure6
 from navhrl.stages.common import (
     HD_ONLY,
     cache_key,
@@ -26,7 +27,6 @@ from navhrl.stages.common import (
     make_renderer,
 )
 from navhrl.viz import save_figure
-from navhrl.viz_cells import figure5, figure6
 
 __all__ = [
     "NETWORKS",

@@ -12,20 +12,12 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from navhrl.cell_analysis import encode_frames, pose_grid, probe
 from navhrl.checkpoints import check_finite, load_module, save_module
 from navhrl.io import cache_lock, load_tensors, save_tensors, write_json
-from navhrl.map_analysis import (
-    edge_geometry,
-    localization_error,
-    node_regions,
-    orientation_error,
-    preferred_headings,
-    region_contact,
-)
 from navhrl.modules import TopologicalMap
 from navhrl.modules.topological_map import consecutive_changes, turn_vs_run_directions
 from navhrl.stages.cells import trained_encoders
+from navhrl.stages.cells_analysis import encode_frames, pose_grid, probe
 from navhrl.stages.common import (
     HD_ONLY,
     cache_key,
@@ -33,8 +25,16 @@ from navhrl.stages.common import (
     hd_variant,
     make_renderer,
 )
+from navhrl.stages.maps_analysis import (
+    edge_geometry,
+    localization_error,
+    node_regions,
+    orientation_error,
+    preferred_headings,
+    region_contact,
+)
+from navhrl.stages.maps_figures import figure7
 from navhrl.viz import save_figure
-from navhrl.viz_maps import figure7
 
 __all__ = ["gwr_constants", "maps_stage", "trained_maps"]
 

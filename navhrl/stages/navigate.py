@@ -29,20 +29,25 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 
-from navhrl.collectors.navigation import NavigationTrainer, latest_checkpoint
 from navhrl.config import AgentConfig
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
-from navhrl.map_analysis import node_regions
-from navhrl.nav_analysis import node_mean_cells, table1_columns, table1_markdown, table2_row
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import HD_ONLY, cache_key, make_renderer
 from navhrl.stages.maps import trained_maps
+from navhrl.stages.maps_analysis import node_regions
+from navhrl.stages.navigate_analysis import (
+    node_mean_cells,
+    table1_columns,
+    table1_markdown,
+    table2_row,
+)
+from navhrl.stages.navigate_figures import figure9, figure10
 from navhrl.tracking import log_figures, log_metrics, log_summary
+from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
 from navhrl.transforms import EncoderTransform, MapTransform
 from navhrl.viz import save_figure
-from navhrl.viz_navigation import figure9, figure10
 
 __all__ = [
     "navigate_stage",

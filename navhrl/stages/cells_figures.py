@@ -10,8 +10,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from navhrl.cell_analysis import PoseGrid  # noqa: E402
 from navhrl.envs.world import World  # noqa: E402
+from navhrl.stages.cells_analysis import PoseGrid  # noqa: E402
 
 __all__ = ["figure5", "figure6"]
 

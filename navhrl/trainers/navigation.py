@@ -46,13 +46,13 @@ from torch.nn import functional as F
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
-from navhrl.collectors.action_repeat import ActionRepeat, hindsight_reward
-from navhrl.collectors.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
-from navhrl.collectors.state_io import load_tree, save_tree
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs.motion import COMPASS_NAMES
-from navhrl.losses.ddqn import DoubleDQN
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
+from navhrl.state_io import load_tree, save_tree
+from navhrl.trainers.action_repeat import ActionRepeat, hindsight_reward
+from navhrl.trainers.learner import DoubleDQN
+from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
 
@@ -130,8 +130,9 @@ class NavigationTrainer:
         n_cells: number of place cells (state size).
         n_nodes: number of PC-GWR nodes (subgoals).
         node_cells: ``[n_nodes, n_cells]`` a typical place-cell vector of each node (the mean
-            of the exploration frames it wins, :func:`navhrl.nav_analysis.node_mean_cells`): the
-            states at which Table 1 reads H_DQN's subgoal choice.
+            of the exploration frames it wins,
+            :func:`navhrl.stages.navigate_analysis.node_mean_cells`): the states at which
+            Table 1 reads H_DQN's subgoal choice.
         cell_stats: ``(mean, std)`` of the place cells for the networks' input standardisation
             (used when ``cfg.normalize_inputs``; clipped to ``cfg.input_clip`` std): over the
             exploration frames, what the robot has seen.
@@ -182,12 +183,12 @@ class NavigationTrainer:
         action_repeat: the low level (and the flat baseline) repeats each chosen compass move
             for up to this many steps, stopping early when the PC-GWR node changes or L_DQN's
             episode, the option or the episode ends; one decision is one transition discounted
-            by ``gamma^n`` (:mod:`navhrl.collectors.action_repeat`; frame-skip, Mnih et al.
+            by ``gamma^n`` (:mod:`navhrl.trainers.action_repeat`; frame-skip, Mnih et al.
             2015). Not in the paper; 1: a decision every step. Hindsight then
             relabels the last decision only (``hindsight`` must be 0 or 1).
         smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
             semi-MDP form of Eq. 4), else by ``gamma`` once per option
-            (Eq. 6 as printed; see :mod:`navhrl.collectors.options` for why it matters here).
+            (Eq. 6 as printed; see :mod:`navhrl.trainers.options` for why it matters here).
         discount_unit: with ``action_repeat > 1``, ``"step"`` discounts by ``gamma``
             per env step; ``"decision"`` by ``gamma`` per L_DQN decision (a repeated move's
             rewards are summed, as in Mnih et al. 2015's frame-skip), and ``M`` in ``gamma^M``

@@ -12,7 +12,7 @@ import torch  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from navhrl.envs.world import World  # noqa: E402
-from navhrl.map_analysis import classical_mds  # noqa: E402
+from navhrl.stages.maps_analysis import classical_mds  # noqa: E402
 from navhrl.viz import draw_top_view  # noqa: E402
 
 __all__ = ["figure7"]

@@ -6,7 +6,8 @@ subgoal may have been reached, and the high level may pick a new one), when L_DQ
 ends (subgoal reached, collision, target) or when the option or the episode ends. One decision
 is one L_DQN transition ``(s, a, R, s')`` over the ``n`` steps it took:
 ``R = sum_{k<n} gamma^k r_k`` and the bootstrap is discounted by ``gamma^n``
-(``steps_to_next_obs = n``, the key TorchRL's TD(0) estimator reads; :mod:`navhrl.losses.ddqn`).
+(``steps_to_next_obs = n``, the key TorchRL's TD(0) estimator reads;
+:mod:`navhrl.trainers.learner`).
 With ``per_decision`` (``agent.discount_unit=decision``) the discount counts decisions instead, as
 Mnih et al.'s frame-skip does: ``R = sum_{k<n} r_k`` and the bootstrap is discounted by ``gamma``
 (``steps_to_next_obs = 1``). ``repeat = 1`` is one decision per step, the paper's loop.
@@ -21,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
-from navhrl.collectors.state_io import TensorFields
+from navhrl.state_io import TensorFields
 
 __all__ = ["ActionRepeat", "hindsight_reward"]
 
