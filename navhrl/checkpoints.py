@@ -212,6 +212,13 @@ def _refuse_to_overwrite(folder: Path, episodes: int) -> None:
         )
 
 
+def refuse_fresh_start(folder: str | Path) -> None:
+    """A run that starts over (``agent.resume=false``) where an intact checkpoint of a trained
+    run exists would replace it at its first checkpoint: refused before it trains, with
+    :class:`CheckpointConflictError` naming that checkpoint."""
+    _refuse_to_overwrite(Path(folder), 0)
+
+
 def _replace_dir(src: Path, dst: Path) -> None:
     """Rename ``src`` to ``dst``; an existing ``dst`` is moved aside first, removed after."""
     old = dst.with_name(f".{dst.name}.old-{os.getpid()}")

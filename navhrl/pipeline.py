@@ -22,11 +22,12 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from navhrl.checkpoints import refuse_fresh_start
 from navhrl.io import write_json
 from navhrl.stages.cells import cells_stage
 from navhrl.stages.explore import explore_stage
 from navhrl.stages.maps import maps_stage
-from navhrl.stages.navigate import navigate_stage, navigation_setup
+from navhrl.stages.navigate import agent_folder, navigate_stage, navigation_setup
 from navhrl.tracking import Recording, Tracker, log_metrics, log_summary, sweep_group, tracking
 from navhrl.validation import validate_config
 
@@ -49,6 +50,9 @@ def run_pipeline(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     baseline = baseline_config(cfg)
     if baseline is not None:
         agents.append(validate_config(baseline))
+    for agent_cfg in agents:  # a fresh start over a trained agent fails now, not stages later
+        if not agent_cfg.agent.resume:
+            refuse_fresh_start(agent_folder(agent_cfg) / "checkpoints")
     summaries: dict[str, Any] = {}
     for name in ("explore", "cells", "maps"):
         summaries[name] = _timed(name, STAGES[name], cfg, run_dir / name)

@@ -89,6 +89,21 @@ def test_second_run_reuses_every_cached_stage(pipeline_runs) -> None:
         assert summary["throughput"]["new_episodes"] == 0
 
 
+def test_a_fresh_start_over_trained_agents_fails_before_the_first_stage(pipeline_runs) -> None:
+    """`agent.resume=false` where the job's agents are trained would overwrite them: refused
+    at start-up, before any stage runs, naming the checkpoint and what to do."""
+    cache = pipeline_runs[0].parent / "cache"
+    run = pipeline_runs[0].parent / "fresh"
+    proc = subprocess.run(
+        [*APP, "debug=smoke", "agent.resume=false", "tracking=disabled",
+         f"paths.cache_dir={cache}", f"hydra.run.dir={run}"],
+        env=ENV, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode != 0
+    assert "holds a later run" in proc.stderr and "agent.resume=true" in proc.stderr
+    assert not (run / "explore").exists()
+
+
 def _sweep(tmp_path: Path, launcher: list[str], seeds: str) -> Path:
     sweep = tmp_path / "sweep"
     _run(["-m", "debug=smoke", "map.nodes=4,6", f"seed={seeds}", "pipeline.baseline_agent=null",

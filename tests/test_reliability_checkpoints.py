@@ -19,6 +19,7 @@ from navhrl.checkpoints import (
     NoIntactCheckpointError,
     latest_checkpoint,
     load_module,
+    refuse_fresh_start,
     save_module,
     verify_checkpoint,
     write_checkpoint,
@@ -195,6 +196,15 @@ def _two_checkpoints(folder: Path) -> None:
         write_checkpoint(
             folder, episodes, lambda p, e=episodes: _state_file(p / "state.safetensors")
         )
+
+
+def test_a_fresh_start_over_a_trained_run_is_refused_before_it_trains(tmp_path) -> None:
+    refuse_fresh_start(tmp_path / "missing")  # nothing there: a fresh start is fine
+    refuse_fresh_start(tmp_path)
+    _two_checkpoints(tmp_path)
+    with pytest.raises(CheckpointConflictError, match=r"ep-0000012.*agent.resume=true"):
+        refuse_fresh_start(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ep-0000006", "ep-0000012", "latest.json"]
 
 
 def test_checkpoints_keep_the_newest_two(tmp_path) -> None:

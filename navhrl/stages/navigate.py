@@ -29,6 +29,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 
+from navhrl.checkpoints import refuse_fresh_start
 from navhrl.config import AgentConfig
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
@@ -294,6 +295,8 @@ def _navigate(
         link.symlink_to(ckpt_dir.resolve(), target_is_directory=True)
     label = paradigm_label(cfg.agent.kind, setup["n_nodes"])
     tag = f"navigate/{label}"
+    if not agent.resume:
+        refuse_fresh_start(ckpt_dir)
     resumed_from = latest_checkpoint(ckpt_dir) if agent.resume else None
     if resumed_from is not None:
         trainer.load(resumed_from)
