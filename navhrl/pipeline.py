@@ -27,7 +27,7 @@ from navhrl.io import write_json
 from navhrl.stages.cells import cells_stage
 from navhrl.stages.explore import explore_stage
 from navhrl.stages.maps import maps_stage
-from navhrl.stages.navigate import agent_folder, navigate_stage, navigation_setup
+from navhrl.stages.navigate import agent_folder, build_pose_cache, navigate_stage
 from navhrl.tracking import Recording, Tracker, log_metrics, log_summary, sweep_group, tracking
 from navhrl.validation import validate_config
 
@@ -75,7 +75,7 @@ def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int
     threads each (the pose-grid cache is built first, with all of them); the baseline's metrics
     are recorded there and replayed to this job's tracker when it ends, its progress is in its
     log."""
-    navigation_setup(agents[0])  # builds the shared pose-grid cache once
+    build_pose_cache(agents[0])  # shared by both agents: built once, with all the threads
     main, baseline = agents
     names = [f"navigate-{a.agent.kind}" for a in agents]
     half = max(1, threads // 2)

@@ -51,6 +51,7 @@ from navhrl.transforms import EncoderTransform, MapTransform
 from navhrl.viz import save_figure
 
 __all__ = [
+    "build_pose_cache",
     "navigate_stage",
     "navigation_setup",
     "env_factory",
@@ -130,6 +131,16 @@ def navigation_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
     """The task's dynamics, rewards and termination from ``cfg.env`` (keyword arguments of
     :class:`NavigationEnv` / :class:`CachedNavigationEnv`)."""
     return {k: cfg.env[k] for k in ENV_KEYS}
+
+
+def build_pose_cache(cfg: DictConfig) -> PoseCodeCache | None:
+    """The pose-grid cache of ``cfg``'s place-cell network, built once (or found) before agents
+    that share it start; ``None`` when the agent encodes live."""
+    if cfg.agent.encoding != "cache":
+        return None
+    nets, _, _ = trained_encoders(cfg)
+    _, _, folder = trained_maps(cfg)
+    return pose_cache(cfg, make_renderer(cfg), nets["place_cells"], folder)
 
 
 def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
