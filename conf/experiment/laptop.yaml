@@ -18,16 +18,20 @@ map:
   max_fits: 120               # fewer samples make the size a noisier step function of a_T: the
                               # 36-node HD-GWR search needed 40-120 fits here (paper scale: < 40)
 agent:                        # the same recipe, a shorter run with fewer updates:
-  episodes: 3000              # a 3000-episode run (paper: 44,000)
+  episodes: 9000              # a 9000-episode run (paper: 44,000); with 3000 neither agent reached
+                              # the target live from the fixed start (docs/findings.md)
+  envs: 256                   # robots per batched step: 2.1x the env steps/s of 64 at the same
+                              # updates per transition, with as good a policy per episode (512:
+                              # 2.7x, but 55% live from random starts against 89-91%)
   cache_spacing: 0.5          # pose-grid cache step (interpolated; paper scale: 0.25)
-  phase1_episodes: 300        # 10% of the run, as 2000 of ~20,000 would be
-  eval_every: 300             # 11 greedy evaluations of 64 episodes (each up to 64,000 steps)
-  checkpoint_every: 150
+  phase1_episodes: 900        # 10% of the run, as 2000 of ~20,000 would be
+  eval_every: 900             # 11 greedy evaluations of 64 episodes (each up to 64,000 steps)
+  checkpoint_every: 900
   final_eval_episodes: 64     # per setting of the live final evaluation (paper scale: 256); a
                               # robot that never arrives costs 1000 rendered and encoded frames
   high:
-    eps_anneal_episodes: 2400 # epsilon 1 -> 0.1 over phase 2 up to 90% of the run
+    eps_anneal_episodes: 7800 # epsilon 1 -> 0.1 over phase 2 up to 90% of the run
   low:
     updates_per_transition: 0.03125  # one update of 256 every 32nd decision
     target_update: 250        # optimiser steps between copies (8000 decisions, as at paper scale)
-    eps_anneal_episodes: 2700 # epsilon 1 -> 0.1 over 90% of the run
+    eps_anneal_episodes: 8100 # epsilon 1 -> 0.1 over 90% of the run
