@@ -15,9 +15,10 @@ run (Figure 9) is given for mean episode lengths of 427 (Table 2's HRL) and 1000
 It uses the cached networks of the default config, or of the config the Hydra ``overrides`` give
 (e.g. ``experiment=paper``; ``navhrl stage=maps`` trains them; the first call trains them if
 missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks. Every row runs
-the default recipe (``agent=hrl``: 64 robots, the 8-step action repeat, hindsight relabels) with
-the schedule it names; the row ``agent=hrl`` keeps the config's own schedule (with
-``experiment=paper``: one L_DQN update of 256 per 8 stored decisions); ``samples/step`` is
+the default recipe (``agent=hrl``: the 8-step action repeat, hindsight relabels) with the robots
+and schedule it names; the rows ``agent=hrl`` keep the config's own schedule (``experiment=laptop``:
+256 robots, one L_DQN update of 256 per 32 stored decisions; ``experiment=paper``: 64 robots, one
+per 8), once with the config's robots and once with 64, side by side; ``samples/step`` is
 measured (L_DQN samples per env step).
 """
 
@@ -203,6 +204,8 @@ def main() -> None:
 
     base = agent_config(cfg)
     base.eval_episodes = 1
+    base64 = agent_config(cfg)  # the same recipe with 64 robots per batched step
+    base64.eval_episodes, base64.envs = 1, 64
 
     def agent(envs: int, batch: int, ratio: float, kind: str = "hrl"):
         a = agent_config(cfg)
@@ -214,7 +217,8 @@ def main() -> None:
 
     runs = [
         ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, args.steps // 4),
-        ("HRL, agent=hrl", base, cached, True, args.steps // 4),
+        (f"HRL, agent=hrl ({base.envs} robots)", base, cached, True, args.steps),
+        ("HRL, agent=hrl (64 robots)", base64, cached, True, args.steps),
         ("HRL, agent=hrl, TorchRL DQNLoss", base, cached, "torchrl", args.steps // 4),
         ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, args.steps),
         (

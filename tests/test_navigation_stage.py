@@ -71,16 +71,17 @@ def test_agent_config_holds_the_paper_numbers() -> None:
 def test_the_default_agent_is_the_schemas_recipe() -> None:
     """One source for the recipe's defaults: ``agent=hrl`` (the default) composes to the
     schema's own :class:`AgentConfig` (only the seed interpolation aside); the laptop experiment
-    changes sizes and schedules only, never a rule of the recipe."""
+    changes sizes and schedules only (episodes, robots per step, updates), never a rule of the
+    recipe."""
     recipe = agent_config(_compose("experiment=paper"))
     assert recipe == AgentConfig(seed=recipe.seed)
     laptop = agent_config(_compose())
     rules = ("kind", "gamma", "hindsight", "action_repeat", "discount_unit", "option_unit",
              "node_change_per", "target_subgoal", "target_entry", "neighbour_subgoals",
-             "no_return", "loss_function", "max_grad_norm", "rewards", "smdp", "envs")  # fmt: skip
+             "no_return", "loss_function", "max_grad_norm", "rewards", "smdp")  # fmt: skip
     for key in rules:
         assert getattr(laptop, key) == getattr(recipe, key), key
-    assert laptop.episodes < recipe.episodes
+    assert laptop.episodes < recipe.episodes and laptop.envs > recipe.envs
 
 
 def test_agent_config_typo_is_an_error() -> None:
