@@ -206,6 +206,7 @@ class AgentConfig:
     target_entry: bool = True
     neighbour_subgoals: bool = True
     no_return: bool = True
+    no_reverse: bool = True
     high: LevelConfig = field(
         default_factory=lambda: LevelConfig(
             hidden=[64, 64],
@@ -231,6 +232,7 @@ class AgentConfig:
     rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)
     eval_every: int = 500
     eval_episodes: int = 64
+    validation_episodes: int = 64
     final_eval_episodes: int = 256
     checkpoint_every: int = 500
     resume: bool = True

@@ -244,7 +244,8 @@ def _curves(group: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarr
 
     Batched training evaluates at slightly different episodes per run (the first evaluation
     after a multiple of ``eval_every`` episodes finished), so every run is linearly interpolated
-    onto the evaluation episodes of the run with most of them, within the range all runs cover.
+    onto the evaluation episodes of the run with most of them, within the range all runs cover,
+    and at the end of that range (every run's final evaluation, e.g. 9000, 9001 and 9002).
     """
     curves = [
         (
@@ -256,6 +257,8 @@ def _curves(group: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarr
     end = min(ep[-1] for ep, _ in curves)
     grid = max((ep for ep, _ in curves), key=len)
     grid = grid[grid <= end]
+    if len(grid) == 0 or grid[-1] < end:
+        grid = np.append(grid, end)
     return grid, np.stack([np.interp(grid, ep, val) for ep, val in curves])
 
 

@@ -181,6 +181,7 @@ RULES: dict[str, Rule] = {
     "agent.node_change_per": one_of("step", "option"),
     "agent.eval_every": at_least(1),
     "agent.eval_episodes": at_least(1),
+    "agent.validation_episodes": at_least(0),
     "agent.final_eval_episodes": at_least(1),
     "agent.checkpoint_every": at_least(1),
     "agent.convergence_tol": non_negative(),

@@ -87,6 +87,7 @@ PAPER_RULES = {
     "target_entry": False,
     "neighbour_subgoals": False,
     "no_return": False,
+    "no_reverse": False,
 }
 
 #: the same rules as the default recipe (``agent=hrl``, the schema's defaults) has them

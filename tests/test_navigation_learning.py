@@ -115,6 +115,7 @@ def _agent(kind: str, seed: int, episodes: int = EPISODES, learn: bool = True) -
         rewards=AgentRewardsConfig(node_change=-0.05 if kind == "hrl" else 0.0),
         eval_every=episodes // 8,
         eval_episodes=8,
+        validation_episodes=16,
         checkpoint_every=10**9,
         seed=seed,
     )

@@ -18,6 +18,8 @@ from navhrl.pipeline import STAGES
 from navhrl.stages.navigate import agent_config
 from navhrl.stages.navigate_analysis import (
     convergence_episode,
+    failure_anatomy,
+    loop_period,
     node_mean_cells,
     table1_columns,
     table1_markdown,
@@ -124,6 +126,37 @@ def test_node_mean_cells_is_the_mean_of_the_frames_each_node_wins() -> None:
         node_mean_cells(cells, torch.tensor([0, 3, 1, 1]), 3)
 
 
+def _swing(period: int, steps: int, start: float = 0.0) -> torch.Tensor:
+    """Positions that walk east by ``start`` steps, then cycle through ``period`` points."""
+    ring = torch.tensor([[float(k), float(k % 2)] for k in range(period)])
+    walk = torch.stack([torch.arange(start) * 0.2 - 10, torch.zeros(int(start))], -1)
+    return torch.cat([walk, ring.repeat(steps // period + 1, 1)[:steps]])
+
+
+def test_loop_period_finds_the_smallest_period_of_the_last_steps() -> None:
+    assert loop_period(_swing(2, 300)) == 2
+    assert loop_period(_swing(4, 300, start=50)) == 4
+    assert loop_period(_swing(6, 250, start=600)) == 6  # the walk lies before the window
+    line = torch.stack([torch.arange(300) * 0.2, torch.zeros(300)], -1)
+    assert loop_period(line) is None
+    assert loop_period(_swing(2, 100, start=250), window=200) is None  # the loop is too young
+    with pytest.raises(ValueError, match=r"path must be \[T, 2\], got \(300,\)"):
+        loop_period(torch.zeros(300))
+
+
+def test_failure_anatomy_sorts_the_failed_episodes() -> None:
+    n, steps = 5, 300
+    paths = torch.zeros(n, steps + 1, 2)
+    paths[1] = _swing(2, steps + 1)
+    paths[2] = _swing(4, steps + 1)
+    paths[3, :, 0] = torch.arange(steps + 1) * 0.2  # wanders off to the east
+    success = torch.tensor([True, False, False, False, False])
+    collided = torch.tensor([False, False, False, False, True])
+    length = torch.tensor([120, steps, steps, steps, 3])
+    out = failure_anatomy(paths, length, success, collided)
+    assert out == {"collision": 1, "loop": 2, "no_loop": 1, "loop_periods": {"2": 1, "4": 1}}
+
+
 def test_table1_columns_and_markdown() -> None:
     table = [{"episode": e, "subgoals": [e % 3, 1, 2]} for e in range(0, 1100, 100)]
     cols = table1_columns(table, 4)
@@ -157,6 +190,13 @@ def test_navigate_stage_smoke_run_and_resume(tmp_path) -> None:
     assert summary["stage"] == "navigate" and summary["agent"] == "hrl"
     assert summary["resumed_from"] is None and summary["subgoals"] == 6
     assert summary["table2"]["episodes"] >= 12
+    kept = summary["kept_policy"]  # the best validated policy: one of the evaluations
+    rows = list(csv.DictReader((run / "learning_curve.csv").open()))
+    best = max(rows, key=lambda r: (float(r["val_success"]), float(r["val_reward"])))
+    assert (kept["success"], kept["reward"]) == (
+        float(best["val_success"]),
+        float(best["val_reward"]),
+    )
     for name in ("figure9.png", "figure10.png"):
         assert (run / name).stat().st_size > 10_000
     rows = list(csv.DictReader((run / "learning_curve.csv").open()))

@@ -104,5 +104,7 @@ def test_curves_of_runs_evaluated_at_different_episodes_are_interpolated() -> No
         "curve": [{"episode": e, "reward": r} for e, r in ((0, 0.0), (510, 0.51), (990, 0.99))]
     }
     episodes, values = _curves([run_a, run_b], "reward")
-    assert episodes.tolist() == [0, 500]  # run a's grid, up to the shorter run's end (990)
+    # run a's grid up to the shorter run's end, and that end: the last evaluations stay in
+    assert episodes.tolist() == [0, 500, 990]
     assert values[:, 1] == pytest.approx([1.0, 0.5])
+    assert values[:, 2] == pytest.approx([1.98, 0.99])

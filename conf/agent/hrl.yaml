@@ -36,6 +36,7 @@ target_entry: true           # ... but an option from another node ends on enter
 neighbour_subgoals: true     # H_DQN picks only map neighbours of its node (PC-GWR edges; the
                              # paper's H_DQN learns reachability from failed options)
 no_return: true              # ... and not the node the robot came from (no ping-pong)
+no_reverse: true             # L_DQN never reverses its last move (no two-step loops at borders)
 high:                        # H_DQN: 30 place cells -> one Q-value per subgoal (Eq. 6)
   hidden: [64, 64]           # Figure 8b's layer sizes are not in the text
   lr: 5.0e-4                 # Adam learning rate (paper)
@@ -66,6 +67,8 @@ rewards:                     # the agent's rewards on top of the env's (Section 
 eval_every: 500              # greedy evaluation every this many training episodes (and at 0)
 eval_episodes: 64            # greedy episodes from the fixed start per evaluation (random
                              # compass headings; on the training env)
+validation_episodes: 64      # ... and from fixed random starts (a seed of their own): the run keeps
+                             # the policy best on these as its result (0: the last policy)
 final_eval_episodes: 256     # greedy episodes per setting of the final evaluation (live chain and
                              # cache, fixed and random starts)
 checkpoint_every: 500        # training episodes between checkpoints (and at the end)

@@ -18,6 +18,7 @@ target_subgoal: false        # every subgoal is reached by entering its node
 target_entry: false
 neighbour_subgoals: false    # any node but the current one
 no_return: false
+no_reverse: false            # any of the 8 moves at every decision
 high:
   batch_size: 32             # mini-batch (paper)
   updates_per_transition: 1.0  # one update per stored option transition

@@ -45,6 +45,8 @@ NEUTRAL = {
     ("map", "hd_projection"): 0,
     ("agent", "neighbour_subgoals"): False,
     ("agent", "no_return"): False,
+    ("agent", "no_reverse"): False,
+    ("agent", "validation_episodes"): 0,
     ("agent", "target_entry"): False,
     ("agent", "action_repeat"): 1,
     ("agent", "discount_unit"): "step",

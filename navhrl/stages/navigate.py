@@ -39,6 +39,7 @@ from navhrl.stages.common import HD_ONLY, cache_key, make_renderer
 from navhrl.stages.maps import trained_maps
 from navhrl.stages.maps_analysis import node_regions
 from navhrl.stages.navigate_analysis import (
+    failure_anatomy,
     node_mean_cells,
     table1_columns,
     table1_markdown,
@@ -265,7 +266,8 @@ def final_evaluation(
     (rendered panorama -> place cells -> PC-GWR, at exact poses) from the fixed start (random
     compass headings) and from random free starts, and the same starts (same ``seed``) through
     the training env's pose-grid cache where there is one; the gap between cache and live in
-    success points. Robot 0's live fixed-start trajectory is Figure 10's."""
+    success points; how the failed episodes failed (:func:`failure_anatomy`: collisions, loops
+    by period, time-outs without a loop). Robot 0's live fixed-start trajectory is Figure 10's."""
     factories = {"live": setup["make_live_env"]}
     if setup["cache"] is not None:
         factories["cache"] = setup["make_env"]
@@ -275,7 +277,16 @@ def final_evaluation(
             continue
         env = factories[chain](episodes, start, seed)
         row = trainer.evaluate(env, seed=seed)
-        rows[f"{chain}_{start}"] = {k: row[k] for k in ("success", "reward", "length")}
+        episodes_run = trainer.last_episodes
+        rows[f"{chain}_{start}"] = {
+            **{k: row[k] for k in ("success", "reward", "length")},
+            "failures": failure_anatomy(
+                episodes_run["paths"],
+                episodes_run["length"],
+                episodes_run["success"],
+                episodes_run["collided"],
+            ),
+        }
         if (chain, start) == ("live", "fixed"):
             trajectory = trainer.last_trajectory
         env.close()
@@ -335,6 +346,10 @@ def _navigate(
     atomic_write_text(run_dir / "learning_curve.csv", _csv(history))
     t = dict(trainer.timings)  # the training run's own (the final evaluation is timed apart)
     clock_final = time.perf_counter()
+    kept = trainer.keep_best_policy()  # the run's result: the best policy on validation starts
+    log.info(
+        "kept the policy of episode %s (validation success %s)", kept["episode"], kept["success"]
+    )
     final = final_evaluation(trainer, setup, agent.final_eval_episodes, agent.seed + 20_000)
     final["seconds"] = time.perf_counter() - clock_final
     log.info("final evaluation: %s", json.dumps(final["success"]))
@@ -401,6 +416,8 @@ def _navigate(
         # learned from experience, numbered from 1 as in Tables 1 and Figure 10 (null: unknown)
         "target_node": None if trainer.target_node is None else trainer.target_node + 1,
         "table2": table2,
+        # the policy the final evaluation judges (navhrl/trainers/best_policy.py)
+        "kept_policy": kept,
         "final_evaluation": final,
         "last_training_eval": history[-1] if history else None,
         "table1_episodes": [c["episode"] for c in columns],

@@ -17,6 +17,8 @@ import torch
 
 __all__ = [
     "convergence_episode",
+    "failure_anatomy",
+    "loop_period",
     "node_mean_cells",
     "table1_markdown",
     "table1_columns",
@@ -129,3 +131,38 @@ def node_mean_cells(cells: torch.Tensor, nodes: torch.Tensor, n_nodes: int) -> t
     sums.index_add_(0, nodes, cells.double())
     counts = torch.bincount(nodes, minlength=n_nodes).double()[:, None]
     return (sums / counts).float()  # 0 / 0: NaN for a node without frames
+
+
+def loop_period(path: torch.Tensor, window: int = 200, max_period: int = 100, tol: float = 1e-3):
+    """The period of the loop that ``path [T, 2]`` ends in: the smallest ``p <= max_period`` with
+    every position of the last ``window`` steps equal (within ``tol``) to the one ``p`` steps
+    earlier; ``None`` if the path does not end in a loop (or is too short to tell)."""
+    if path.ndim != 2 or path.shape[-1] != 2:
+        raise ValueError(f"path must be [T, 2], got {tuple(path.shape)}")
+    tail = path[-window:].double()
+    for p in range(1, min(max_period, len(tail) // 2) + 1):
+        if float((tail[p:] - tail[:-p]).norm(dim=-1).max()) <= tol:
+            return p
+    return None
+
+
+def failure_anatomy(
+    paths: torch.Tensor, length: torch.Tensor, success: torch.Tensor, collided: torch.Tensor
+) -> dict[str, Any]:
+    """How greedy episodes failed: ``collision``, ``loop`` (ran out of time in a loop of
+    positions, :func:`loop_period`; ``loop_periods`` counts them by period) or ``no_loop`` (ran
+    out of time wandering). ``paths [n, T, 2]`` are the episodes' positions (entry ``t`` after
+    ``t`` steps), ``length``, ``success`` and ``collided`` are ``[n]``."""
+    counts = {"collision": 0, "loop": 0, "no_loop": 0}
+    periods: dict[str, int] = {}
+    for i in (~success.bool()).nonzero()[:, 0].tolist():
+        if bool(collided[i]):
+            counts["collision"] += 1
+            continue
+        period = loop_period(paths[i, : int(length[i]) + 1])
+        if period is None:
+            counts["no_loop"] += 1
+        else:
+            counts["loop"] += 1
+            periods[str(period)] = periods.get(str(period), 0) + 1
+    return {**counts, "loop_periods": dict(sorted(periods.items(), key=lambda kv: int(kv[0])))}

@@ -51,7 +51,9 @@ from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 from navhrl.state_io import load_tree, save_tree
 from navhrl.trainers.action_repeat import ActionRepeat, hindsight_reward
+from navhrl.trainers.best_policy import BestPolicy
 from navhrl.trainers.learner import DoubleDQN
+from navhrl.trainers.no_reverse import LastMoves, allowed_after
 from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
@@ -120,6 +122,18 @@ def _learner(
     )
 
 
+def _load_part(part, state: dict[str, Any], key: str, what: str, setting: str) -> None:
+    """Load ``part`` (per-robot state, ``None``: not used) from ``state[key]``."""
+    if part is None:
+        return
+    if state.get(key) is None:
+        raise ValueError(
+            f"the checkpoint has no {what} but agent.{setting}: use another run folder or "
+            "agent.resume=false"
+        )
+    part.load_state_dict(state[key])
+
+
 class NavigationTrainer:
     """Train and evaluate a navigation agent (hierarchical or flat) on place-cell states.
 
@@ -180,6 +194,10 @@ class NavigationTrainer:
             node (unless no other subgoal is allowed): no two-node ping-pong across a region
             border, where each option takes one step. Not in the paper; needs
             ``mask_current_node``.
+        no_reverse: the low level (and the flat baseline) never chooses the exact reverse of
+            the robot's last move, greedy, random and in the Double-DQN target's ``argmax``
+            (:mod:`navhrl.trainers.no_reverse`): no two-step loops at region borders. Not in the
+            paper.
         action_repeat: the low level (and the flat baseline) repeats each chosen compass move
             for up to this many steps, stopping early when the PC-GWR node changes or L_DQN's
             episode, the option or the episode ends; one decision is one transition discounted
@@ -257,7 +275,11 @@ class NavigationTrainer:
                 if net is not None:
                     net.norm.set(*cell_stats, clip=cfg.input_clip)
         low_keys = ["place_cells", "subgoal"] if self.hierarchical else ["place_cells"]
-        self.low = _learner(cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed)
+        self.no_reverse = bool(cfg.no_reverse)
+        self.low = _learner(
+            cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed,
+            "action_mask" if self.no_reverse else None,
+        )  # fmt: skip
         self.high = (
             _learner(
                 cfg.high,
@@ -275,11 +297,21 @@ class NavigationTrainer:
         self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
+        if cfg.validation_episodes < 0:
+            raise ValueError(f"validation_episodes must be >= 0, got {cfg.validation_episodes}")
+        self.validation_env = (
+            make_env(cfg.validation_episodes, "random", self.validation_seed)
+            if cfg.validation_episodes
+            else None
+        )
+        #: the best greedy policy on the validation starts (:mod:`navhrl.trainers.best_policy`)
+        self.best = BestPolicy()
         self._set_repeats(int(cfg.action_repeat), cfg.discount_unit, cfg.option_unit)
         self.tracker = OptionTracker(
             cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp, self.per_decision
         )
         self.repeat = self._action_repeat(cfg.envs)
+        self.moves = self._last_moves(cfg.envs)
         self.episodes = 0  # finished training episodes
         self.env_steps = 0
         self.history: list[dict[str, Any]] = []
@@ -338,6 +370,30 @@ class NavigationTrainer:
         )  # fmt: skip
 
     @property
+    def validation_seed(self) -> int:
+        """The seed of the validation starts: neither the fixed-start evaluations'
+        (``seed + 10000``) nor the final evaluation's (``seed + 20000``)."""
+        return self.cfg.seed + 30_000
+
+    def _policy_nets(self) -> dict[str, torch.nn.Module]:
+        nets = {"low": self.low.qnet}
+        if self.hierarchical:
+            nets["high"] = self.high.qnet
+        return nets
+
+    def keep_best_policy(self) -> dict[str, Any]:
+        """Load the best validated policy (:attr:`best`) into the networks, to be evaluated
+        as the run's result; return its evaluation (episode, validation success and reward).
+        Without validation (``validation_episodes = 0``) the networks stay the last ones."""
+        if self.validation_env is None:
+            return {"episode": self.episodes, "success": None, "reward": None}
+        self.goal_visits = self.best.restore(self._policy_nets())
+        return self.best.summary()
+
+    def _last_moves(self, batch: int) -> LastMoves | None:
+        return LastMoves(batch, self.n_actions, self.device) if self.no_reverse else None
+
+    @property
     def phase(self) -> int:
         return 1 if self.episodes < self.cfg.phase1_episodes else 2
 
@@ -357,6 +413,18 @@ class NavigationTrainer:
         td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
         if self.mask_current_node:
             td["action_mask"] = self._subgoal_mask(node, last)
+        return td
+
+    @staticmethod
+    def _low_obs(
+        cells: torch.Tensor, subgoal: torch.Tensor | None, moves: LastMoves | None
+    ) -> TensorDict:
+        """L_DQN's input: place cells (the one-hot subgoal; the moves allowed)."""
+        td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
+        if subgoal is not None:
+            td["subgoal"] = subgoal
+        if moves is not None:
+            td["action_mask"] = moves.allowed()
         return td
 
     def _neighbours(self, edges: torch.Tensor | None) -> torch.Tensor | None:
@@ -449,11 +517,13 @@ class NavigationTrainer:
         explore: bool,
         repeat: ActionRepeat | None = None,
         active: torch.Tensor | None = None,
+        moves: LastMoves | None = None,
     ) -> tuple[dict[str, torch.Tensor], TensorDictBase]:
         """Act for every robot, step the env; return what happened and the next root obs.
         Robots whose episode ends start the next one (training); with ``active`` (an
         evaluation) only those robots step (a partial step: the others are neither moved nor
-        rendered) and none is reset."""
+        rendered) and none is reset. With ``moves`` (``no_reverse``) a new decision never
+        reverses the robot's last move (the caller records this step's moves in them)."""
         cells, node = obs["place_cells"], obs["pc_node"]
         subgoal = None
         if self.hierarchical:
@@ -462,10 +532,7 @@ class NavigationTrainer:
                 g = self.high.act(self._high_obs(cells, node, tracker.last_node), explore)
                 tracker.begin(need, cells, node, g)
             subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
-            query = TensorDict(place_cells=cells, subgoal=subgoal, batch_size=cells.shape[:1])
-        else:
-            query = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        action = self.low.act(query, explore)
+        action = self.low.act(self._low_obs(cells, subgoal, moves), explore)
         if repeat is not None:
             action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
         td = obs.select(*_OBS_KEYS).clone(False)
@@ -601,18 +668,24 @@ class NavigationTrainer:
     # ------------------------------------------------------------------ training
     def _train_step(self) -> None:
         start = time.perf_counter()
-        info, self._obs = self._step(self.env, self._obs, self.tracker, True, self.repeat)
+        info, self._obs = self._step(
+            self.env, self._obs, self.tracker, True, self.repeat, moves=self.moves
+        )
+        if self.moves is not None:  # the episodes' ends as final (timed-out options included)
+            self.moves.record(info["action"], info["done"])
         phase = self.phase
         own = info["decisions"] if self.repeat is not None else self._low_transitions(info)
+        credited = None
         if self.hindsight:  # stored after the robots' own transitions, in the same call
             relabeled = (
                 self._decision_hindsight(info)
                 if self.repeat is not None
                 else self._hindsight_transitions(info)
             )
-            self.low.extend(torch.cat([own, relabeled]), credited=own.shape[0])
-        else:
-            self.low.extend(own)
+            own, credited = torch.cat([own, relabeled]), own.shape[0]
+        if self.no_reverse:  # the moves allowed at s': all but the reverse of the last one
+            own["next", "action_mask"] = allowed_after(own["action"], self.n_actions)
+        self.low.extend(own, credited=credited)
         if self.hierarchical:
             self._count_options(info, self._options)
             high = info["high"].exclude("pc_node")
@@ -796,6 +869,8 @@ class NavigationTrainer:
 
     def _evaluate_and_record(self, on_eval, bar) -> None:
         row = self.evaluate()
+        if self.validation_env is not None:
+            row.update(self._validate())
         self.history.append(row)
         if self.hierarchical and self.node_cells is not None:
             self.subgoal_table.append({"episode": self.episodes, "subgoals": self.subgoals()})
@@ -810,6 +885,16 @@ class NavigationTrainer:
             on_eval(row)
 
     # ------------------------------------------------------------------ evaluation
+    def _validate(self) -> dict[str, float]:
+        """Greedy episodes from the validation starts; offer the policy to :attr:`best`."""
+        kept = (self.last_trajectory, self.last_episodes, self._episodes_ended, self._options)
+        val = self.evaluate(self.validation_env, seed=self.validation_seed)
+        self.last_trajectory, self.last_episodes, self._episodes_ended, self._options = kept
+        self.best.offer(
+            self.episodes, val["success"], val["reward"], self._policy_nets(), self.goal_visits
+        )
+        return {"val_success": val["success"], "val_reward": val["reward"]}
+
     @torch.no_grad()
     def evaluate(self, env: EnvBase | None = None, seed: int | None = None) -> dict[str, Any]:
         """Greedy episodes, one per robot of ``env`` (default: the evaluation env, the fixed
@@ -817,7 +902,8 @@ class NavigationTrainer:
         random starts, gives the same figures for its starts, seeded by ``seed``): mean
         extrinsic reward, success rate, mean length; robot 0's trajectory is kept in
         :attr:`last_trajectory` (poses, nodes, subgoals), every episode's start pose, success,
-        length and discounted returns in :attr:`last_episodes`."""
+        length, collisions, positions (``paths [n, T + 1, 2]``) and discounted returns in
+        :attr:`last_episodes`."""
         start = time.perf_counter()
         env = self.eval_env if env is None else env
         n = int(env.batch_size[0])
@@ -827,11 +913,14 @@ class NavigationTrainer:
             n, self.n_cells, self.cfg.gamma, self.device, self.smdp, self.per_decision
         )
         repeat = self._action_repeat(n)
+        moves = self._last_moves(n)
         active = torch.ones(n, dtype=torch.bool, device=self.device)
         ret = torch.zeros(n, device=self.device)
         length = torch.zeros(n, dtype=torch.long, device=self.device)
         success = torch.zeros(n, dtype=torch.bool, device=self.device)
+        collided = torch.zeros(n, dtype=torch.bool, device=self.device)
         starts = obs["pose"].clone()
+        paths = [starts[:, :2].clone()]
         # discounted sums per episode (gamma^t, t = env steps = length so far, or the decisions
         # so far with per_decision): the env's reward (+2 / -1) and the high-level state changes
         # as r_e counts them (every change of the PC-GWR node, or with node_change_per=option
@@ -842,7 +931,9 @@ class NavigationTrainer:
         traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
         options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
         while bool(active.any()):
-            info, obs = self._step(env, obs, tracker, False, repeat, active.clone())
+            info, obs = self._step(env, obs, tracker, False, repeat, active.clone(), moves)
+            if moves is not None:
+                moves.record(info["action"], info["done"])
             if self.hierarchical:
                 per_robot = {k: v[active] for k, v in info.items() if k in _PER_ROBOT}
                 self._count_options(per_robot, options)
@@ -858,12 +949,16 @@ class NavigationTrainer:
             length += active.long()
             decisions += (active & info["decision_end"]) if repeat is not None else active
             success |= active & info["at_target"]
+            collided |= active & info["collided"]
+            paths.append(info["pose"][:, :2].clone())
             active &= ~info["done"]
         self.last_trajectory = traj
         self.last_episodes = {
             "start": starts,
             "success": success,
             "length": length,
+            "collided": collided,
+            "paths": torch.stack(paths, 1),
             "decisions": decisions,
             "discounted_env_return": env_value,
             "discounted_node_changes": change_value,
@@ -943,6 +1038,8 @@ class NavigationTrainer:
             "recent": dict(self._recent) if self.hindsight else None,
             "goal_visits": self.goal_visits.clone(),
             "repeat": self.repeat.state_dict() if self.repeat is not None else None,
+            "moves": self.moves.state_dict() if self.moves is not None else None,
+            "best": self.best.state_dict() if self.validation_env is not None else None,
             "history": self.history,
             "subgoal_table": self.subgoal_table,
             "last_trajectory": self.last_trajectory,
@@ -985,13 +1082,16 @@ class NavigationTrainer:
             self._recent = {k: v.to(self.device) for k, v in state["recent"].items()}
         if "goal_visits" in state:  # checkpoints before the learned target node have none
             self.goal_visits = state["goal_visits"].long().cpu().clone()
-        if self.repeat is not None:
-            if state.get("repeat") is None:
-                raise ValueError(
-                    f"the checkpoint has no repeated actions but agent.action_repeat = "
-                    f"{self.action_repeat}: use another run folder or agent.resume=false"
-                )
-            self.repeat.load_state_dict(state["repeat"])
+        _load_part(
+            self.repeat,
+            state,
+            "repeat",
+            "repeated actions",
+            f"action_repeat = {self.action_repeat}",
+        )
+        _load_part(self.moves, state, "moves", "last moves", "no_reverse = true")
+        if self.validation_env is not None:
+            _load_part(self.best, state, "best", "validated policy", "validation_episodes > 0")
         if "options" in state:  # checkpoints before the option statistics have none
             self._options = {k: int(v) for k, v in state["options"].items()}
         if "episodes_ended" in state:  # nor those before the training success rate
