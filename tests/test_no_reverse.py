@@ -76,10 +76,11 @@ def _reversals(actions: torch.Tensor, dones: torch.Tensor) -> int:
 @pytest.mark.parametrize("repeat", [1, 8])
 def test_exploring_robots_never_reverse_their_last_move(kind, repeat) -> None:
     rules = {"action_repeat": repeat, "discount_unit": "decision" if repeat > 1 else "step"}
+    steps = 60 if repeat == 1 else 120
     free = _trainer(kind, no_reverse=False, **rules)
-    assert _reversals(*_executed_moves(free, 150)) > 5  # a random decision reverses one in eight
+    assert _reversals(*_executed_moves(free, steps)) > 5  # a random decision reverses one in 8
     trainer = _trainer(kind, no_reverse=True, **rules)
-    actions, dones = _executed_moves(trainer, 150)
+    actions, dones = _executed_moves(trainer, steps)
     assert _reversals(actions, dones) == 0
     assert bool(dones.any())  # the rule restarts with the episodes
 

@@ -33,6 +33,7 @@ agent:                      # a few episodes of navigation on the tiny maps
   cache_spacing: 2.0
   eval_every: 6
   eval_episodes: 2
+  validation_episodes: 2
   final_eval_episodes: 2
   checkpoint_every: 6
   high: {hidden: [16, 16], buffer_size: 256, warmup: 16, eps_anneal_episodes: 8}
