@@ -49,19 +49,28 @@ def _trainer(kind: str, no_reverse: bool, **rules):
     return build_trainer(cfg, make_env, cache.n_cells, 3, protos, no_reverse=no_reverse)
 
 
-def _executed_moves(trainer, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The moves every robot made at each of ``steps`` training steps, and where episodes
-    ended."""
+def _record_moves(trainer) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Wrap ``trainer._step`` to record every robot's move and episode end at each step (with
+    ``no_reverse``, checking that each step gets the robots' last moves)."""
     actions, dones = [], []
     step = trainer._step
 
     def recording(*args, **kwargs):
+        if trainer.no_reverse:
+            assert args[-1] is not None or kwargs.get("moves") is not None
         info, obs = step(*args, **kwargs)
         actions.append(info["action"].clone())
         dones.append(info["done"].clone())
         return info, obs
 
     trainer._step = recording
+    return actions, dones
+
+
+def _executed_moves(trainer, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The moves every robot made at each of ``steps`` training steps, and where episodes
+    ended."""
+    actions, dones = _record_moves(trainer)
     trainer.run_steps(steps)
     return torch.stack(actions), torch.stack(dones)
 
@@ -97,17 +106,8 @@ def test_stored_transitions_allow_every_move_but_the_reverse_at_s_next() -> None
 
 def test_greedy_evaluation_never_reverses_and_checkpoints_keep_the_last_moves() -> None:
     trainer = _trainer("hrl", no_reverse=True)
-    actions, dones = [], []
     step = trainer._step
-
-    def recording(*args, **kwargs):
-        assert args[-1] is not None or kwargs.get("moves") is not None  # the rule is applied
-        info, obs = step(*args, **kwargs)
-        actions.append(info["action"].clone())
-        dones.append(info["done"].clone())
-        return info, obs
-
-    trainer._step = recording
+    actions, dones = _record_moves(trainer)
     trainer.evaluate()
     assert _reversals(torch.stack(actions), torch.stack(dones)) == 0
     trainer._step = step
