@@ -366,6 +366,32 @@ def test_evaluation_counts_node_changes_as_the_reward_does(corridor, per) -> Non
     assert math.isclose(float(ep["discounted_node_changes"][0]), expect, rel_tol=1e-6)
 
 
+@pytest.mark.parametrize("kind", ["hrl", "ddqn"])
+def test_robots_from_one_start_pose_share_one_greedy_episode(corridor, kind) -> None:
+    """Each distinct start pose runs once and counts for every robot that drew it: the same
+    figures, episode by episode, as stepping every robot."""
+    world, cache = corridor
+    trainer = _trainer(world, cache, kind, max_steps=40)
+    trainer.train(episodes=6)
+    make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=40)
+    for start in ("fixed", "random"):
+        runs = []
+        for once in (True, False):
+            env = make_env(24, start, 3)
+            row = trainer.evaluate(env, seed=3, once_per_start=once)
+            runs.append((row, trainer.last_episodes, trainer.last_trajectory))
+            stepped = int((env.base_env.get_state()["steps"] > 0).sum())
+            distinct = len(torch.unique(trainer.last_episodes["start"], dim=0))
+            assert stepped == (distinct if once else 24)
+        (row, episodes, traj), (row_all, episodes_all, traj_all) = runs
+        assert repr(row) == repr(row_all)  # repr: NaN statistics compare equal
+        assert traj == traj_all
+        for key, value in episodes.items():
+            assert torch.equal(value, episodes_all[key]), key
+        if start == "fixed":
+            assert distinct <= 8 < 24
+
+
 @pytest.mark.parametrize("ends_episode", [True, False])
 def test_option_times_out_after_option_steps(corridor, ends_episode) -> None:
     world, cache = corridor

@@ -275,6 +275,7 @@ def final_evaluation(
     for chain, start in FINAL_SETTINGS:
         if chain not in factories:
             continue
+        began = time.perf_counter()
         env = factories[chain](episodes, start, seed)
         row = trainer.evaluate(env, seed=seed)
         episodes_run = trainer.last_episodes
@@ -286,6 +287,7 @@ def final_evaluation(
                 episodes_run["success"],
                 episodes_run["collided"],
             ),
+            "seconds": time.perf_counter() - began,
         }
         if (chain, start) == ("live", "fixed"):
             trajectory = trainer.last_trajectory

@@ -82,6 +82,30 @@ def _ratio(a: int, b: int) -> float:
     return a / b if b else float("nan")
 
 
+def _option_statistics(prefix: str, counts: dict[str, int]) -> dict[str, float]:
+    """Option statistics (HRL; NaN when none ended): the number of options that ended, the
+    fraction that reached their subgoal, overall and among "moves" (subgoal != the option's
+    start node)."""
+    return {
+        f"{prefix}_options": counts["ended"],
+        f"{prefix}_option_success": _ratio(counts["reached"], counts["ended"]),
+        f"{prefix}_move_share": _ratio(counts["moves"], counts["ended"]),
+        f"{prefix}_move_success": _ratio(counts["moves_reached"], counts["moves"]),
+    }
+
+
+def distinct_starts(starts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """For start poses ``[n, d]``: each robot's representative (the first robot with the same
+    pose) and how many robots each represents (0 for the others)."""
+    n = starts.shape[0]
+    _, inverse = torch.unique(starts, dim=0, return_inverse=True)
+    index = torch.arange(n, device=starts.device)
+    first = torch.full((n,), n, dtype=torch.long, device=starts.device)
+    first = first.scatter_reduce(0, inverse, index, reduce="amin")
+    source = first[inverse]
+    return source, torch.bincount(source, minlength=n)
+
+
 def latest_checkpoint(folder: str | Path) -> Path | None:
     """The newest intact checkpoint under ``folder`` (``latest.json``, verified; else the newest
     intact earlier one, logged), or ``None``: :func:`navhrl.checkpoints.latest_checkpoint`."""
@@ -804,16 +828,24 @@ class NavigationTrainer:
         return out
 
     @staticmethod
-    def _count_options(info: dict[str, torch.Tensor], counts: dict[str, int]) -> None:
-        """Add this step's ended options to ``counts`` (option success rate: a diagnostic)."""
+    def _count_options(
+        info: dict[str, torch.Tensor], counts: dict[str, int], weight: torch.Tensor | None = None
+    ) -> None:
+        """Add this step's ended options to ``counts`` (option success rate: a diagnostic),
+        each robot's ``weight`` times (default once)."""
         end = info["option_end"]
         if not bool(end.any()):
             return
         move = end & (info["goal"] != info["start"])
-        counts["ended"] += int(end.sum())
-        counts["reached"] += int((end & info["reached"]).sum())
-        counts["moves"] += int(move.sum())
-        counts["moves_reached"] += int((move & info["reached"]).sum())
+        w = torch.ones_like(end, dtype=torch.long) if weight is None else weight
+
+        def count(mask: torch.Tensor) -> int:
+            return int((w * mask).sum())
+
+        counts["ended"] += count(end)
+        counts["reached"] += count(end & info["reached"])
+        counts["moves"] += count(move)
+        counts["moves_reached"] += count(move & info["reached"])
 
     def run_steps(self, n: int) -> None:
         """Run ``n`` iterations of the training loop (all robots step once each; acting,
@@ -869,6 +901,7 @@ class NavigationTrainer:
 
     def _evaluate_and_record(self, on_eval, bar) -> None:
         row = self.evaluate()
+        row.update(self._training_statistics())
         if self.validation_env is not None:
             row.update(self._validate())
         self.history.append(row)
@@ -887,23 +920,30 @@ class NavigationTrainer:
     # ------------------------------------------------------------------ evaluation
     def _validate(self) -> dict[str, float]:
         """Greedy episodes from the validation starts; offer the policy to :attr:`best`."""
-        kept = (self.last_trajectory, self.last_episodes, self._episodes_ended, self._options)
+        kept = (self.last_trajectory, self.last_episodes)
         val = self.evaluate(self.validation_env, seed=self.validation_seed)
-        self.last_trajectory, self.last_episodes, self._episodes_ended, self._options = kept
+        self.last_trajectory, self.last_episodes = kept
         self.best.offer(
             self.episodes, val["success"], val["reward"], self._policy_nets(), self.goal_visits
         )
         return {"val_success": val["success"], "val_reward": val["reward"]}
 
     @torch.no_grad()
-    def evaluate(self, env: EnvBase | None = None, seed: int | None = None) -> dict[str, Any]:
+    def evaluate(
+        self, env: EnvBase | None = None, seed: int | None = None, once_per_start: bool = True
+    ) -> dict[str, Any]:
         """Greedy episodes, one per robot of ``env`` (default: the evaluation env, the fixed
         start, the same start headings at every evaluation; another env, e.g. the live chain or
         random starts, gives the same figures for its starts, seeded by ``seed``): mean
         extrinsic reward, success rate, mean length; robot 0's trajectory is kept in
         :attr:`last_trajectory` (poses, nodes, subgoals), every episode's start pose, success,
         length, collisions, positions (``paths [n, T + 1, 2]``) and discounted returns in
-        :attr:`last_episodes`."""
+        :attr:`last_episodes`.
+
+        The greedy policy, the env and the chain are deterministic, so robots that start from
+        the same pose run the same episode: with ``once_per_start`` only the first of them
+        steps and the others get its episode (from the fixed start with compass headings, at
+        most 8 robots step)."""
         start = time.perf_counter()
         env = self.eval_env if env is None else env
         n = int(env.batch_size[0])
@@ -914,12 +954,16 @@ class NavigationTrainer:
         )
         repeat = self._action_repeat(n)
         moves = self._last_moves(n)
-        active = torch.ones(n, dtype=torch.bool, device=self.device)
         ret = torch.zeros(n, device=self.device)
         length = torch.zeros(n, dtype=torch.long, device=self.device)
         success = torch.zeros(n, dtype=torch.bool, device=self.device)
         collided = torch.zeros(n, dtype=torch.bool, device=self.device)
         starts = obs["pose"].clone()
+        if once_per_start:
+            source, copies = distinct_starts(starts)
+        else:
+            source, copies = torch.arange(n, device=self.device), torch.ones_like(length)
+        active = copies > 0
         paths = [starts[:, :2].clone()]
         # discounted sums per episode (gamma^t, t = env steps = length so far, or the decisions
         # so far with per_decision): the env's reward (+2 / -1) and the high-level state changes
@@ -936,7 +980,7 @@ class NavigationTrainer:
                 moves.record(info["action"], info["done"])
             if self.hierarchical:
                 per_robot = {k: v[active] for k, v in info.items() if k in _PER_ROBOT}
-                self._count_options(per_robot, options)
+                self._count_options(per_robot, options, copies[active])
             if bool(active[0]):
                 traj["pose"].append(info["pose"][0].tolist())
                 traj["node"].append(int(info["next_node"][0]))
@@ -952,16 +996,22 @@ class NavigationTrainer:
             collided |= active & info["collided"]
             paths.append(info["pose"][:, :2].clone())
             active &= ~info["done"]
+        ret, length, success, collided = (
+            ret[source],
+            length[source],
+            success[source],
+            collided[source],
+        )
         self.last_trajectory = traj
         self.last_episodes = {
             "start": starts,
             "success": success,
             "length": length,
             "collided": collided,
-            "paths": torch.stack(paths, 1),
-            "decisions": decisions,
-            "discounted_env_return": env_value,
-            "discounted_node_changes": change_value,
+            "paths": torch.stack(paths, 1)[source],
+            "decisions": decisions[source],
+            "discounted_env_return": env_value[source],
+            "discounted_node_changes": change_value[source],
         }
         self.timings["eval"] += time.perf_counter() - start
         row = {
@@ -980,20 +1030,20 @@ class NavigationTrainer:
             "loss_low": self.low.last_loss,
             "loss_high": self.high.last_loss if self.hierarchical else float("nan"),
         }
-        # training episodes from random starts that reached the target, since the previous
-        # evaluation (NaN before the first)
+        row.update(_option_statistics("eval", options))
+        return row
+
+    def _training_statistics(self) -> dict[str, Any]:
+        """The training episodes from random starts since the previous evaluation (NaN before
+        the first): how many ended, the fraction that reached the target, and their option
+        statistics; the counters start again."""
         ended = self._episodes_ended
-        row["train_episodes"] = ended["ended"]
-        row["train_success"] = _ratio(ended["at_target"], ended["ended"])
+        row = {
+            "train_episodes": ended["ended"],
+            "train_success": _ratio(ended["at_target"], ended["ended"]),
+            **_option_statistics("train", self._options),
+        }
         self._episodes_ended = dict.fromkeys(ended, 0)
-        # option statistics (HRL; NaN when none ended): the fraction of options that ended by
-        # reaching their subgoal, overall and among "moves" (subgoal != the option's start node),
-        # in these greedy episodes and in training since the previous evaluation
-        for prefix, counts in (("eval", options), ("train", self._options)):
-            row[f"{prefix}_options"] = counts["ended"]
-            row[f"{prefix}_option_success"] = _ratio(counts["reached"], counts["ended"])
-            row[f"{prefix}_move_share"] = _ratio(counts["moves"], counts["ended"])
-            row[f"{prefix}_move_success"] = _ratio(counts["moves_reached"], counts["moves"])
         self._options = dict.fromkeys(self._options, 0)
         return row
 
