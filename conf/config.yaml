@@ -55,8 +55,10 @@ paths:
 pipeline:
   baseline_agent: ddqn      # conf/agent/<name>.yaml trained next to `agent` for comparison
                             # (the main agent's values with that file's changes; null: none)
-  parallel: true            # train the baseline in a second process beside the main agent, each
-                            # with half of `threads` (or of the cores); its log: navigate.log
+  parallel: true            # with half of `threads` (or of the cores) each: build the pose-grid
+                            # cache in a second process while the maps are fitted (its log:
+                            # maps/pose_cache.log), and train the baseline beside the main agent
+                            # (its log: navigate-<kind>/navigate.log)
 
 hydra:
   run:

@@ -3,8 +3,9 @@
 ``stage=all`` (the default) runs explore -> cells -> maps -> navigate (``agent``, and the
 ``pipeline.baseline_agent`` for comparison) -> report, each stage in its own sub-folder of the
 run folder; every stage loads what the earlier ones cached under ``paths.cache_dir``. With
-``pipeline.parallel`` the baseline trains in a second process beside the main agent, each with
-half the threads.
+``pipeline.parallel`` the agents' pose-grid cache is built in a second process while the maps
+are fitted, and the baseline trains in a second process beside the main agent, each with half
+the threads.
 """
 
 from __future__ import annotations
@@ -54,10 +55,15 @@ def run_pipeline(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         if not agent_cfg.agent.resume:
             refuse_fresh_start(agent_folder(agent_cfg) / "checkpoints")
     summaries: dict[str, Any] = {}
-    for name in ("explore", "cells", "maps"):
+    for name in ("explore", "cells"):
         summaries[name] = _timed(name, STAGES[name], cfg, run_dir / name)
     threads = cfg.threads if cfg.threads is not None else os.cpu_count() or 1
-    if len(agents) == 2 and cfg.pipeline.parallel and threads >= 2:
+    side_by_side = cfg.pipeline.parallel and threads >= 2
+    if side_by_side and cfg.agent.encoding == "cache":
+        summaries["maps"] = _maps_beside_pose_cache(cfg, run_dir, int(threads))
+    else:
+        summaries["maps"] = _timed("maps", STAGES["maps"], cfg, run_dir / "maps")
+    if len(agents) == 2 and side_by_side:
         summaries.update(_navigate_side_by_side(agents, run_dir, int(threads)))
     else:
         for agent_cfg in agents:
@@ -70,12 +76,55 @@ def run_pipeline(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     return summaries
 
 
+def _maps_beside_pose_cache(cfg: DictConfig, run_dir: Path, threads: int) -> dict[str, Any]:
+    """The maps stage here and the agents' pose-grid cache (it needs the place cells only) in a
+    spawned process, ``threads // 2`` torch threads each: GWR fitting is sequential, so the two
+    together take little longer than the maps alone. The cache's log is in
+    ``maps/pose_cache.log``."""
+    half = max(1, threads // 2)
+    folder = run_dir / "maps"
+    previous = torch.get_num_threads()
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=context) as pool:
+        container = OmegaConf.to_container(cfg, resolve=True)
+        container["progress"] = False
+        future = pool.submit(_pose_cache_in_process, container, str(folder), half)
+        torch.set_num_threads(half)
+        try:
+            summary = _timed("maps", STAGES["maps"], cfg, folder)
+        finally:
+            torch.set_num_threads(previous)
+        seconds = future.result()
+    log_metrics("timing", {"pose_cache_seconds": seconds})
+    return summary
+
+
+def _pose_cache_in_process(container: dict[str, Any], run_dir: str, threads: int) -> float:
+    """:func:`build_pose_cache` in a worker process (its log in ``run_dir/pose_cache.log``);
+    returns its wall time in seconds."""
+    cfg = OmegaConf.create(container)
+    _log_to(Path(run_dir), "pose_cache.log")
+    torch.set_num_threads(threads)
+    start = time.perf_counter()
+    build_pose_cache(cfg)
+    return time.perf_counter() - start
+
+
+def _log_to(folder: Path, name: str) -> None:
+    """Send this process's log records (INFO and up) to ``folder / name``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(folder / name)
+    handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+    logging.getLogger().addHandler(handler)
+    logging.getLogger().setLevel(logging.INFO)
+
+
 def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int) -> dict[str, Any]:
     """The main agent here and the baseline in a spawned process, ``threads // 2`` torch
     threads each (the pose-grid cache is built first, with all of them); the baseline's metrics
     are recorded there and replayed to this job's tracker when it ends, its progress is in its
     log."""
-    build_pose_cache(agents[0])  # shared by both agents: built once, with all the threads
+    build_pose_cache(agents[0])  # shared by both agents: built once (found, after the maps)
     main, baseline = agents
     names = [f"navigate-{a.agent.kind}" for a in agents]
     half = max(1, threads // 2)
@@ -103,11 +152,7 @@ def _navigate_in_process(
     metrics recorded for the parent job's tracker."""
     cfg = OmegaConf.create(container)
     folder = Path(run_dir)
-    folder.mkdir(parents=True, exist_ok=True)
-    handler = logging.FileHandler(folder / "navigate.log")
-    handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
-    logging.getLogger().addHandler(handler)
-    logging.getLogger().setLevel(logging.INFO)
+    _log_to(folder, "navigate.log")
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
     recording = Recording()

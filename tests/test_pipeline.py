@@ -62,8 +62,10 @@ def test_main_job_runs_every_stage_and_writes_the_report(pipeline_runs) -> None:
     # the baseline is the same schedule with the flat agent
     assert hrl["table2"]["episodes"] == ddqn["table2"]["episodes"] == 12
     assert (hrl["paradigm"], ddqn["paradigm"]) == ("HRL-6", "D-DQN")
-    # the baseline trained in its own process, with its own log
+    # the baseline trained in its own process, with its own log, and the pose-grid cache was
+    # built in another while the maps were fitted
     assert "final evaluation" in (run / "navigate-ddqn" / "navigate.log").read_text()
+    assert "pose-grid cache: " in (run / "maps" / "pose_cache.log").read_text()
 
 
 def test_main_job_tracks_to_csv_and_offline_wandb(pipeline_runs) -> None:

@@ -27,8 +27,6 @@ agent:                        # the same recipe, a shorter run with fewer update
   phase1_episodes: 900        # 10% of the run, as 2000 of ~20,000 would be
   eval_every: 900             # 11 greedy evaluations of 64 episodes (each up to 64,000 steps)
   checkpoint_every: 900
-  final_eval_episodes: 64     # per setting of the live final evaluation (paper scale: 256); a
-                              # robot that never arrives costs 1000 rendered and encoded frames
   high:
     eps_anneal_episodes: 7800 # epsilon 1 -> 0.1 over phase 2 up to 90% of the run
   low:

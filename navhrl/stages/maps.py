@@ -112,13 +112,19 @@ def gwr_constants(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     return base, {**base, **override}
 
 
+def maps_folder(cfg: DictConfig) -> Path:
+    """The maps' cache entry, ``paths.cache_dir/maps/<layout>-<hash>`` (whether or not the maps
+    are trained yet)."""
+    key = cache_key(cfg, "world", "camera", "explore", "encoder", "map", ignore=HD_ONLY)
+    return Path(cfg.paths.cache_dir) / "maps" / f"{cfg.world.layout}-{key}"
+
+
 def trained_maps(
     cfg: DictConfig,
 ) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor], Path]:
     """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached."""
     nets, _, _ = trained_encoders(cfg)
-    key = cache_key(cfg, "world", "camera", "explore", "encoder", "map", ignore=HD_ONLY)
-    folder = Path(cfg.paths.cache_dir) / "maps" / f"{cfg.world.layout}-{key}"
+    folder = maps_folder(cfg)
     with cache_lock(folder):
         maps, data = _trained_maps(cfg, nets, folder)
     return maps, data, folder

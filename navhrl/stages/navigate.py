@@ -36,7 +36,7 @@ from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import HD_ONLY, cache_key, make_renderer
-from navhrl.stages.maps import trained_maps
+from navhrl.stages.maps import maps_folder, trained_maps
 from navhrl.stages.maps_analysis import node_regions
 from navhrl.stages.navigate_analysis import (
     failure_anatomy,
@@ -136,11 +136,13 @@ def navigation_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
 
 def build_pose_cache(cfg: DictConfig) -> PoseCodeCache | None:
     """The pose-grid cache of ``cfg``'s place-cell network, built once (or found) before agents
-    that share it start; ``None`` when the agent encodes live."""
+    that share it start; ``None`` when the agent encodes live. It needs the place cells only,
+    so it can be built while the maps are fitted (stored in the maps' cache entry)."""
     if cfg.agent.encoding != "cache":
         return None
     nets, _, _ = trained_encoders(cfg)
-    _, _, folder = trained_maps(cfg)
+    folder = maps_folder(cfg)
+    folder.mkdir(parents=True, exist_ok=True)
     return pose_cache(cfg, make_renderer(cfg), nets["place_cells"], folder)
 
 
