@@ -1,5 +1,6 @@
 """HD-only options (``navhrl.stages.common.HD_ONLY``) retrain the HD network and the HD-GWR
-only: the place-cell network, the PC-GWR and their data stay in the shared cache folders."""
+only: the place-cell network, the PC-GWR and their data stay in the shared cache folders; the
+job's thread count changes none of them."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+import navhrl.stages.maps as maps_module
 from navhrl.cli import compose_config
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.common import hd_variant
@@ -76,3 +78,24 @@ def test_hd_projection_refits_only_the_hd_gwr(tmp_path) -> None:
     ):
         with pytest.raises(ValueError, match=match):
             trained_maps(compose_config([*base, *bad]))
+
+
+def test_maps_are_made_with_one_thread_whatever_the_job_has(tmp_path, monkeypatch) -> None:
+    """CPU matmuls round differently with other thread counts: the maps and their data are made
+    with one, so ``threads`` and ``pipeline.parallel`` do not change them."""
+    seen = []
+    real = maps_module._trained_maps
+
+    def spy(*args):
+        seen.append(torch.get_num_threads())
+        return real(*args)
+
+    monkeypatch.setattr(maps_module, "_trained_maps", spy)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        trained_maps(compose_config(["debug=smoke", f"paths.cache_dir={tmp_path}"]))
+        assert seen == [1]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(previous)

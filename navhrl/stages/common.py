@@ -6,8 +6,11 @@ import hashlib
 import json
 import logging
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from navhrl.collectors.exploration import (
@@ -22,9 +25,29 @@ from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
 from navhrl.io import cache_lock
 
-__all__ = ["HD_ONLY", "make_renderer", "cache_key", "hd_variant", "exploration_dataset"]
+__all__ = [
+    "HD_ONLY",
+    "make_renderer",
+    "cache_key",
+    "hd_variant",
+    "exploration_dataset",
+    "one_thread",
+]
 
 log = logging.getLogger(__name__)
+
+
+@contextmanager
+def one_thread() -> Iterator[None]:
+    """Run the block with one torch thread (then restore the count): CPU matmuls round
+    differently with different thread counts, so an artefact computed inside is the same
+    whatever ``threads`` the job has."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def make_renderer(cfg: DictConfig) -> PanoramaRenderer:

@@ -24,6 +24,7 @@ from navhrl.stages.common import (
     exploration_dataset,
     hd_variant,
     make_renderer,
+    one_thread,
 )
 from navhrl.stages.maps_analysis import (
     edge_geometry,
@@ -122,10 +123,13 @@ def maps_folder(cfg: DictConfig) -> Path:
 def trained_maps(
     cfg: DictConfig,
 ) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor], Path]:
-    """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached."""
+    """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached. The
+    maps and their data (the exploration frames' cells) are computed with one torch thread, so
+    they, and the agents' inputs that come from them, are the same with any ``threads`` or
+    ``pipeline.parallel`` (GWR fitting is sequential: one thread costs it nothing)."""
     nets, _, _ = trained_encoders(cfg)
     folder = maps_folder(cfg)
-    with cache_lock(folder):
+    with cache_lock(folder), one_thread():
         maps, data = _trained_maps(cfg, nets, folder)
     return maps, data, folder
 
