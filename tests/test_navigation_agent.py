@@ -15,7 +15,7 @@ from navhrl.envs import World
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.stages.navigate import make_trainer
 from navhrl.trainers.learner import DoubleDQN
-from navhrl.trainers.navigation import NavigationTrainer
+from navhrl.trainers.navigation import NavigationTrainer, distinct_starts
 from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 from tests.nav_worlds import (
     CORRIDOR,
@@ -364,6 +364,13 @@ def test_evaluation_counts_node_changes_as_the_reward_does(corridor, per) -> Non
     gamma = trainer.cfg.gamma
     expect = gamma**5 + (1.0 if per == "step" else 0.0)
     assert math.isclose(float(ep["discounted_node_changes"][0]), expect, rel_tol=1e-6)
+
+
+def test_distinct_starts_names_each_robots_first_twin_and_counts_them() -> None:
+    starts = torch.tensor([[0.0, 0.0], [1.0, 1.0], [0.0, 0.0], [2.0, 0.5], [1.0, 1.0], [0.0, 0.0]])
+    source, copies = distinct_starts(starts)
+    assert source.tolist() == [0, 1, 0, 3, 1, 0]
+    assert copies.tolist() == [3, 2, 0, 1, 0, 0]
 
 
 @pytest.mark.parametrize("kind", ["hrl", "ddqn"])

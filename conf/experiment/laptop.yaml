@@ -1,7 +1,8 @@
 # @package _global_
 # The built-in default: the whole pipeline (explore -> cells -> maps -> HRL + D-DQN -> report)
-# in <= 20 minutes on a 2-core laptop, same world, camera, network geometry and rewards as the
-# paper, fewer frames and episodes. `experiment=paper` restores the paper's sizes.
+# in 20-31 minutes on a 2-core laptop (docs/findings.md), same world, camera, network geometry
+# and rewards as the paper, fewer frames and episodes. `experiment=paper` restores the paper's
+# sizes.
 explore:
   turning_frames: 8000        # the paper's: with 2500 (284 turns) the place cells' k-NN position
                               # error was 5.37 units against 0.60, and 6% of live episodes from

@@ -56,7 +56,7 @@ from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.no_reverse import LastMoves, allowed_after
 from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 
-__all__ = ["NavigationTrainer", "latest_checkpoint"]
+__all__ = ["NavigationTrainer", "distinct_starts", "latest_checkpoint"]
 
 log = logging.getLogger(__name__)
 
