@@ -19,13 +19,35 @@ def _stamps(folder) -> dict[str, int]:
     return {p.name: p.stat().st_mtime_ns for p in folder.iterdir() if p.suffix == ".safetensors"}
 
 
-def test_hd_pairs_variants_share_the_place_cell_artefacts(tmp_path) -> None:
+def _threads_seen(monkeypatch) -> list[int]:
+    """The torch thread count at each call of the maps' computation (the real one runs)."""
+    seen = []
+    real = maps_module._trained_maps
+
+    def spy(*args):
+        seen.append(torch.get_num_threads())
+        return real(*args)
+
+    monkeypatch.setattr(maps_module, "_trained_maps", spy)
+    return seen
+
+
+def test_hd_pairs_variants_share_the_place_cell_artefacts(tmp_path, monkeypatch) -> None:
     base = ["debug=smoke", f"paths.cache_dir={tmp_path}", "encoder.baseline=false"]
     old = compose_config([*base, "encoder.hd_pairs=consecutive"])
     new = compose_config([*base, "encoder.hd_pairs=all"])
     assert hd_variant(old) == "" and hd_variant(new) == ".hd_pairs-all"
 
-    old_maps, old_data, maps_dir = trained_maps(old)
+    # CPU matmuls round differently with other thread counts: the maps and their data are
+    # made with one, whatever the job has, so `threads` and `pipeline.parallel` keep them
+    seen = _threads_seen(monkeypatch)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        old_maps, old_data, maps_dir = trained_maps(old)
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(previous)
     old_nets, _, enc_dir = trained_encoders(old)
     before = _stamps(enc_dir) | _stamps(maps_dir)
     new_maps, new_data, new_maps_dir = trained_maps(new)
@@ -78,24 +100,3 @@ def test_hd_projection_refits_only_the_hd_gwr(tmp_path) -> None:
     ):
         with pytest.raises(ValueError, match=match):
             trained_maps(compose_config([*base, *bad]))
-
-
-def test_maps_are_made_with_one_thread_whatever_the_job_has(tmp_path, monkeypatch) -> None:
-    """CPU matmuls round differently with other thread counts: the maps and their data are made
-    with one, so ``threads`` and ``pipeline.parallel`` do not change them."""
-    seen = []
-    real = maps_module._trained_maps
-
-    def spy(*args):
-        seen.append(torch.get_num_threads())
-        return real(*args)
-
-    monkeypatch.setattr(maps_module, "_trained_maps", spy)
-    previous = torch.get_num_threads()
-    torch.set_num_threads(2)
-    try:
-        trained_maps(compose_config(["debug=smoke", f"paths.cache_dir={tmp_path}"]))
-        assert seen == [1]
-        assert torch.get_num_threads() == 2
-    finally:
-        torch.set_num_threads(previous)
