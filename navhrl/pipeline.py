@@ -80,7 +80,7 @@ def _maps_beside_pose_cache(cfg: DictConfig, run_dir: Path, threads: int) -> dic
     """The maps stage here and the agents' pose-grid cache (it needs the place cells only) in a
     spawned process, ``threads // 2`` torch threads each: GWR fitting is sequential, so the two
     together take little longer than the maps alone. The cache's log is in
-    ``maps/pose_cache.log``."""
+    ``maps/pose_cache.log``. An error in either comes out when both have ended."""
     half = max(1, threads // 2)
     folder = run_dir / "maps"
     previous = torch.get_num_threads()
@@ -99,11 +99,11 @@ def _maps_beside_pose_cache(cfg: DictConfig, run_dir: Path, threads: int) -> dic
     return summary
 
 
-def _pose_cache_in_process(container: dict[str, Any], run_dir: str, threads: int) -> float:
-    """:func:`build_pose_cache` in a worker process (its log in ``run_dir/pose_cache.log``);
+def _pose_cache_in_process(container: dict[str, Any], folder: str, threads: int) -> float:
+    """:func:`build_pose_cache` in a worker process (its log in ``folder/pose_cache.log``);
     returns its wall time in seconds."""
     cfg = OmegaConf.create(container)
-    _log_to(Path(run_dir), "pose_cache.log")
+    _log_to(Path(folder), "pose_cache.log")
     torch.set_num_threads(threads)
     start = time.perf_counter()
     build_pose_cache(cfg)
@@ -121,9 +121,9 @@ def _log_to(folder: Path, name: str) -> None:
 
 def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int) -> dict[str, Any]:
     """The main agent here and the baseline in a spawned process, ``threads // 2`` torch
-    threads each (the pose-grid cache is built first, with all of them); the baseline's metrics
-    are recorded there and replayed to this job's tracker when it ends, its progress is in its
-    log."""
+    threads each (the pose-grid cache they share was built beside the maps, or is built here
+    first); the baseline's metrics are recorded there and replayed to this job's tracker when it
+    ends, its progress is in its log."""
     build_pose_cache(agents[0])  # shared by both agents: built once (found, after the maps)
     main, baseline = agents
     names = [f"navigate-{a.agent.kind}" for a in agents]

@@ -26,7 +26,8 @@ agent:                        # the same recipe, a shorter run with fewer update
                               # 2.7x, but 55% live from random starts against 89-91%)
   cache_spacing: 0.5          # pose-grid cache step (interpolated; paper scale: 0.25)
   phase1_episodes: 900        # 10% of the run, as 2000 of ~20,000 would be
-  eval_every: 900             # 11 greedy evaluations of 64 episodes (each up to 64,000 steps)
+  eval_every: 900             # 11 greedy evaluations: 64 fixed-start episodes (at most 8
+                              # distinct, one per compass heading) and 64 validation starts
   checkpoint_every: 900
   high:
     eps_anneal_episodes: 7800 # epsilon 1 -> 0.1 over phase 2 up to 90% of the run

@@ -37,7 +37,7 @@ from navhrl.stages.maps_analysis import (
 from navhrl.stages.maps_figures import figure7
 from navhrl.viz import save_figure
 
-__all__ = ["gwr_constants", "maps_stage", "trained_maps"]
+__all__ = ["gwr_constants", "maps_folder", "maps_stage", "trained_maps"]
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +126,8 @@ def trained_maps(
     """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached. The
     maps and their data (the exploration frames' cells) are computed with one torch thread, so
     they, and the agents' inputs that come from them, are the same with any ``threads`` or
-    ``pipeline.parallel`` (GWR fitting is sequential: one thread costs it nothing)."""
+    ``pipeline.parallel``. GWR fitting is sequential, so one thread costs it nothing; encoding
+    the exploration frames is slower than with many threads (seconds at laptop scale)."""
     nets, _, _ = trained_encoders(cfg)
     folder = maps_folder(cfg)
     with cache_lock(folder), one_thread():
