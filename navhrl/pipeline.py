@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from navhrl.checkpoints import refuse_fresh_start
 from navhrl.io import write_json
 from navhrl.stages.cells import cells_stage
+from navhrl.stages.common import torch_threads
 from navhrl.stages.explore import explore_stage
 from navhrl.stages.maps import maps_stage
 from navhrl.stages.navigate import agent_folder, build_pose_cache, navigate_stage
@@ -83,17 +84,13 @@ def _maps_beside_pose_cache(cfg: DictConfig, run_dir: Path, threads: int) -> dic
     ``maps/pose_cache.log``. An error in either comes out when both have ended."""
     half = max(1, threads // 2)
     folder = run_dir / "maps"
-    previous = torch.get_num_threads()
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(1, mp_context=context) as pool:
         container = OmegaConf.to_container(cfg, resolve=True)
         container["progress"] = False
         future = pool.submit(_pose_cache_in_process, container, str(folder), half)
-        torch.set_num_threads(half)
-        try:
+        with torch_threads(half):
             summary = _timed("maps", STAGES["maps"], cfg, folder)
-        finally:
-            torch.set_num_threads(previous)
         seconds = future.result()
     log_metrics("timing", {"pose_cache_seconds": seconds})
     return summary
@@ -128,17 +125,13 @@ def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int
     main, baseline = agents
     names = [f"navigate-{a.agent.kind}" for a in agents]
     half = max(1, threads // 2)
-    previous = torch.get_num_threads()
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(1, mp_context=context) as pool:
         container = OmegaConf.to_container(baseline, resolve=True)
         container["progress"] = False  # one progress bar on the terminal, the main agent's
         future = pool.submit(_navigate_in_process, container, str(run_dir / names[1]), half)
-        torch.set_num_threads(half)
-        try:
+        with torch_threads(half):
             summaries = {names[0]: _timed(names[0], navigate_stage, main, run_dir / names[0])}
-        finally:
-            torch.set_num_threads(previous)
         summary, recording = future.result()
     recording.replay()
     summaries[names[1]] = summary

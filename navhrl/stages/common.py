@@ -7,7 +7,7 @@ import json
 import logging
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
 import torch
@@ -32,22 +32,27 @@ __all__ = [
     "hd_variant",
     "exploration_dataset",
     "one_thread",
+    "torch_threads",
 ]
 
 log = logging.getLogger(__name__)
 
 
 @contextmanager
-def one_thread() -> Iterator[None]:
-    """Run the block with one torch thread (then restore the count): CPU matmuls round
-    differently with different thread counts, so an artefact computed inside is the same
-    whatever ``threads`` the job has."""
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``n`` torch threads, then restore the count."""
     previous = torch.get_num_threads()
-    torch.set_num_threads(1)
+    torch.set_num_threads(int(n))
     try:
         yield
     finally:
         torch.set_num_threads(previous)
+
+
+def one_thread() -> AbstractContextManager[None]:
+    """:func:`torch_threads` with one: CPU matmuls round differently with different thread
+    counts, so an artefact computed inside is the same whatever ``threads`` the job has."""
+    return torch_threads(1)
 
 
 def make_renderer(cfg: DictConfig) -> PanoramaRenderer:
