@@ -272,3 +272,34 @@ def test_cache_follows_the_live_chain_off_the_grid(corridor_setup) -> None:
     assert float(err.median()) < float(near_err.median())
     assert same_node / n > 0.7
     assert unchanged == 0  # every move changes the observation (a nearest-pose cache: not so)
+
+
+@pytest.mark.parametrize("kind", ["ddqn", "hrl"])
+def test_live_chain_runs_each_distinct_start_once(corridor_setup, kind) -> None:
+    """Through the live chain (rendered, encoded, localized at exact poses) the greedy episodes
+    of robots that share a start pose are stepped once and copied: episode by episode the same
+    figures as rendering every robot, and only the distinct starts are rendered."""
+    setup = _setup(corridor_setup)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        trainer = make_trainer(_agent(kind, 0, episodes=32), setup)
+        trainer.train()
+        for start in ("fixed", "random"):
+            runs = []
+            for once in (True, False):
+                env = setup["make_live_env"](24, start, 7)
+                row = trainer.evaluate(env, seed=7, once_per_start=once)
+                stepped = int((env.base_env.get_state()["steps"] > 0).sum())
+                runs.append((row, trainer.last_episodes, trainer.last_trajectory, stepped))
+            (row, episodes, traj, stepped), (row_all, episodes_all, traj_all, stepped_all) = runs
+            distinct = len(torch.unique(episodes["start"], dim=0))
+            assert stepped == distinct and stepped_all == 24
+            assert repr(row) == repr(row_all)  # repr: NaN statistics compare equal
+            assert traj == traj_all
+            for key, value in episodes.items():
+                assert torch.equal(value, episodes_all[key]), key
+            if start == "fixed":
+                assert distinct <= 8
+    finally:
+        torch.set_num_threads(threads)
