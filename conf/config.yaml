@@ -9,7 +9,7 @@ defaults:
   - agent: hrl             # navigation agent: hrl (hierarchical D-DQN) or ddqn (flat baseline)
   - tracking: offline      # wandb offline + CSV (conf/tracking/*.yaml: offline, online, disabled)
   - _self_
-  - experiment: laptop     # scale: laptop (20-31 min on 2 cores) or paper (the paper's sizes)
+  - experiment: laptop     # scale: laptop (12-31 min on 2 cores) or paper (the paper's sizes)
   - paradigm: null         # a sweep's agent + map size: hrl6, hrl14, hrl30, ddqn (conf/paradigm/)
   - optional debug: null   # `debug=smoke` shrinks every stage for a quick end-to-end run
 

@@ -1,6 +1,6 @@
 # @package _global_
 # The built-in default: the whole pipeline (explore -> cells -> maps -> HRL + D-DQN -> report)
-# in 20-31 minutes on a 2-core laptop (docs/findings.md), same world, camera, network geometry
+# in 12-31 minutes on a 2-core laptop (docs/findings.md), same world, camera, network geometry
 # and rewards as the paper, fewer frames and episodes. `experiment=paper` restores the paper's
 # sizes.
 explore:
