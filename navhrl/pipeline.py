@@ -15,7 +15,7 @@ import multiprocessing
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -81,7 +81,8 @@ def _maps_beside_pose_cache(cfg: DictConfig, run_dir: Path, threads: int) -> dic
     """The maps stage here and the agents' pose-grid cache (it needs the place cells only) in a
     spawned process, ``threads // 2`` torch threads each: GWR fitting is sequential, so the two
     together take little longer than the maps alone. The cache's log is in
-    ``maps/pose_cache.log``. An error in either comes out when both have ended."""
+    ``maps/pose_cache.log``. A failure of the cache is logged at once; its error is
+    raised when the maps have ended."""
     half = max(1, threads // 2)
     folder = run_dir / "maps"
     context = multiprocessing.get_context("spawn")
@@ -89,11 +90,28 @@ def _maps_beside_pose_cache(cfg: DictConfig, run_dir: Path, threads: int) -> dic
         container = OmegaConf.to_container(cfg, resolve=True)
         container["progress"] = False
         future = pool.submit(_pose_cache_in_process, container, str(folder), half)
+        future.add_done_callback(_log_failure("the pose-grid cache", "maps"))
         with torch_threads(half):
             summary = _timed("maps", STAGES["maps"], cfg, folder)
         seconds = future.result()
     log_metrics("timing", {"pose_cache_seconds": seconds})
     return summary
+
+
+def _log_failure(worker: str, main: str) -> Callable[[Future], None]:
+    """A done-callback for ``worker``'s future: if it failed, say so in this job's log at once
+    (the ``main`` stage beside it goes on, its work is cached; the error is raised when it
+    ends)."""
+
+    def report(future: Future) -> None:
+        error = None if future.cancelled() else future.exception()
+        if error is not None:
+            log.error(
+                "%s failed beside %s: %s: %s (raised when %s ends)",
+                worker, main, type(error).__name__, error, main,
+            )  # fmt: skip
+
+    return report
 
 
 def _pose_cache_in_process(container: dict[str, Any], folder: str, threads: int) -> float:
@@ -120,7 +138,8 @@ def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int
     """The main agent here and the baseline in a spawned process, ``threads // 2`` torch
     threads each (the pose-grid cache they share was built beside the maps, or is built here
     first); the baseline's metrics are recorded there and replayed to this job's tracker when it
-    ends, its progress is in its log."""
+    ends, its progress is in its log. A failure of the baseline is logged at once; its error is
+    raised when the main agent has ended."""
     build_pose_cache(agents[0])  # shared by both agents: built once (found, after the maps)
     main, baseline = agents
     names = [f"navigate-{a.agent.kind}" for a in agents]
@@ -130,6 +149,7 @@ def _navigate_side_by_side(agents: list[DictConfig], run_dir: Path, threads: int
         container = OmegaConf.to_container(baseline, resolve=True)
         container["progress"] = False  # one progress bar on the terminal, the main agent's
         future = pool.submit(_navigate_in_process, container, str(run_dir / names[1]), half)
+        future.add_done_callback(_log_failure(names[1], names[0]))
         with torch_threads(half):
             summaries = {names[0]: _timed(names[0], navigate_stage, main, run_dir / names[0])}
         summary, recording = future.result()

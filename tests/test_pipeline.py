@@ -249,3 +249,35 @@ def test_a_failing_sweep_job_does_not_lose_the_others(pipeline_runs, tmp_path) -
     assert not (sweep / "0" / "pipeline.json").exists()
     assert _json(sweep / "1" / "navigate-hrl" / "summary.json")["paradigm"] == "HRL-6"
     assert "1 navigation runs" in _run(["report", str(sweep)]).stdout
+
+
+def test_a_failing_worker_is_logged_before_the_stage_beside_it_ends(caplog) -> None:
+    """The work beside a stage (the pose-grid cache, the baseline agent) runs in a spawned
+    process; when it fails, the job's log says so at once, while the stage here goes on, and
+    the error is raised when that stage ends."""
+    import math
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from navhrl.pipeline import _log_failure
+
+    caplog.set_level("ERROR", logger="navhrl.pipeline")
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=context) as pool:
+        future = pool.submit(math.sqrt, -1.0)
+        future.add_done_callback(_log_failure("navigate-ddqn", "navigate-hrl"))
+        deadline = time.monotonic() + 60
+        while not caplog.records and time.monotonic() < deadline:
+            time.sleep(0.05)  # the stage here is still running
+        assert [r.getMessage() for r in caplog.records] == [
+            "navigate-ddqn failed beside navigate-hrl: ValueError: math domain error "
+            "(raised when navigate-hrl ends)"
+        ]
+        with pytest.raises(ValueError, match="math domain error"):
+            future.result()
+    ok = ProcessPoolExecutor(1, mp_context=context)
+    with ok:
+        done = ok.submit(math.sqrt, 4.0)
+        done.add_done_callback(_log_failure("the pose-grid cache", "maps"))
+        assert done.result() == 2.0
+    assert len(caplog.records) == 1  # a worker that succeeds logs nothing
