@@ -263,18 +263,23 @@ def _curves(group: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarr
 
 
 def figure9(nav_runs: list[dict[str, Any]]):
-    """Figure 9: evaluation reward (and success rate) vs episodes, mean over seeds with the
+    """Figure 9: evaluation reward and success rate from the fixed start vs episodes, and the
+    success rate on the validation starts where the runs have it; the mean over seeds with the
     min-max range and +-1 std as bands."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     groups: dict[str, list[dict[str, Any]]] = {}
     for run in nav_runs:
         if run["curve"]:
             groups.setdefault(run["paradigm"], []).append(run)
+    keys = ["reward", "success"]
+    runs = [r for group in groups.values() for r in group]
+    if runs and all("val_success" in r["curve"][0] for r in runs):
+        keys.append("val_success")
+    fig, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 4.2))
     for i, name in enumerate(sorted(groups, key=_paradigm_order)):
         color = f"C{i}"
-        for ax, key in zip(axes, ("reward", "success"), strict=True):
+        for ax, key in zip(axes, keys, strict=True):
             episodes, values = _curves(groups[name], key)
             if len(episodes) == 0:
                 continue
@@ -285,7 +290,10 @@ def figure9(nav_runs: list[dict[str, Any]]):
             ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.25)
     axes[0].set(xlabel="training episodes", ylabel="evaluation reward", title="Figure 9")
     axes[1].set(xlabel="training episodes", ylabel="success rate (greedy, fixed start)")
-    axes[1].set_ylim(-0.05, 1.05)
+    if len(keys) == 3:
+        axes[2].set(xlabel="training episodes", ylabel="success rate (greedy, validation starts)")
+    for ax in axes[1:]:
+        ax.set_ylim(-0.05, 1.05)
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)

@@ -108,3 +108,27 @@ def test_curves_of_runs_evaluated_at_different_episodes_are_interpolated() -> No
     assert episodes.tolist() == [0, 500, 990]
     assert values[:, 1] == pytest.approx([1.0, 0.5])
     assert values[:, 2] == pytest.approx([1.98, 0.99])
+
+
+def test_figure9_shows_the_validation_starts_and_the_kept_policy() -> None:
+    """The report's Figure 9 gets a validation panel when every run has validation rows; the
+    stage's marks the kept policy's episode and plots the validation success as it was."""
+    from navhrl.report import figure9 as report_figure9
+    from navhrl.stages.navigate_figures import figure9
+
+    rows = [
+        {"episode": e, "reward": r, "success": s, "val_success": v}
+        for e, r, s, v in ((0, -1.0, 0.0, 0.1), (500, 1.6, 1.0, 0.9), (1000, -1.2, 0.0, 0.5))
+    ]
+    runs = [{"paradigm": "HRL-14", "curve": rows}, {"paradigm": "D-DQN", "curve": rows}]
+    assert len(report_figure9(runs).axes) == 3
+    old = [{k: v for k, v in row.items() if k != "val_success"} for row in rows]
+    assert len(report_figure9([{"paradigm": "HRL-14", "curve": old}]).axes) == 2
+    fig = figure9(rows, "HRL-14", kept_episode=500)
+    ax, twin = fig.axes
+    labels = ax.get_legend().get_texts()
+    assert "kept policy (500)" in [t.get_text() for t in labels]
+    line = next(
+        li for li in twin.get_lines() if li.get_label() == "success rate, validation starts"
+    )
+    assert line.get_ydata().tolist() == [0.1, 0.9, 0.5]

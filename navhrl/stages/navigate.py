@@ -370,6 +370,7 @@ def _navigate(
             label,
             table2["convergence_episode"],
             agent.phase1_episodes if trainer.hierarchical else 0,
+            kept["episode"],
         ),
         run_dir / "figure9.png",
     )

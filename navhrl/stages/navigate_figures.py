@@ -25,11 +25,15 @@ def figure9(
     label: str,
     convergence: int | None = None,
     phase1_episodes: int = 0,
+    kept_episode: int | None = None,
 ) -> Figure:
-    """Greedy evaluation reward (and success rate) against training episodes."""
+    """Greedy evaluation reward and success rate from the fixed start against training
+    episodes, the success rate on the validation starts (where the rows have it) and the
+    episode of the kept policy (the best on those starts)."""
     ep = np.array([r["episode"] for r in history], dtype=float)
     reward = np.array([r["reward"] for r in history], dtype=float)
     success = np.array([r["success"] for r in history], dtype=float)
+    validation = np.array([r.get("val_success", np.nan) for r in history], dtype=float)
     fig, ax = plt.subplots(figsize=(8, 4.5))
     if phase1_episodes > 0 and len(ep):
         end = min(phase1_episodes, ep.max())
@@ -41,12 +45,17 @@ def figure9(
         ax.axvline(convergence, color="tab:green", ls="--", label=f"converged at {convergence}")
     twin = ax.twinx()
     twin.plot(ep, success, color="tab:orange", lw=1, alpha=0.7, label="success rate")
+    if np.isfinite(validation).any():
+        label = "success rate, validation starts"
+        twin.plot(ep, validation, color="tab:purple", lw=1, ls=":", label=label)
+    if kept_episode is not None:
+        ax.axvline(kept_episode, color="tab:purple", lw=0.8, label=f"kept policy ({kept_episode})")
     twin.set_ylim(-0.05, 1.05)
     twin.set_ylabel("success rate")
     lines = ax.get_legend_handles_labels()
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="lower right", fontsize=8)
-    ax.set_title("Figure 9: learning curve (greedy evaluation from the fixed start)")
+    ax.set_title("Figure 9: learning curve (greedy evaluations)")
     fig.tight_layout()
     return fig
 
