@@ -59,8 +59,9 @@ def test_main_job_runs_every_stage_and_writes_the_report(pipeline_runs) -> None:
     assert rows[0].startswith("paradigm,") and len(rows) == 3
     hrl = _json(run / "navigate-hrl" / "summary.json")
     ddqn = _json(run / "navigate-ddqn" / "summary.json")
-    # the baseline is the same schedule with the flat agent
-    assert hrl["table2"]["episodes"] == ddqn["table2"]["episodes"] == 12
+    # the baseline is the same schedule with the flat agent: 12 episodes (debug=smoke), and up
+    # to 3 more that end in the last batched step of its 4 robots
+    assert 12 <= hrl["table2"]["episodes"] <= 15 and 12 <= ddqn["table2"]["episodes"] <= 15
     assert (hrl["paradigm"], ddqn["paradigm"]) == ("HRL-6", "D-DQN")
     # the baseline trained in its own process, with its own log, and the pose-grid cache was
     # built in another while the maps were fitted
@@ -179,8 +180,9 @@ def test_killed_sweep_job_resumes_from_its_checkpoint(pipeline_runs, tmp_path) -
     assert summary["resumed_from"] is not None and "ep-" in summary["resumed_from"]
     resumed_at = int(Path(summary["resumed_from"]).name.split("-")[1])
     assert 0 < resumed_at < 120
-    assert summary["table2"]["episodes"] == 120
-    assert summary["throughput"]["new_episodes"] == 120 - resumed_at
+    episodes = summary["table2"]["episodes"]  # up to 3 more end in the last batched step
+    assert 120 <= episodes <= 123
+    assert summary["throughput"]["new_episodes"] == episodes - resumed_at
 
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
