@@ -242,8 +242,8 @@ def test_resume_continues_the_same_run(tmp_path, kind, repeat) -> None:
 
 def test_a_partial_step_moves_renders_and_encodes_only_the_active_robots(encoded_corridor) -> None:
     """TorchRL's ``"_step"`` mask: the masked-out robot keeps its pose and step count, is
-    neither rendered nor encoded (zeros), reports no reward or done; the others get exactly
-    the full step's observation."""
+    neither rendered nor encoded (zeros), reports no reward or done; the others get the full
+    step's observation (exactly, the place cells up to float rounding)."""
     world, renderer, net, gwr, cache = encoded_corridor
     kw = {"batch_size": 3, "seed": 1, "step_size": 0.5, "start_mode": "random"}
     full, part = (_live_and_cached(world, renderer, net, gwr, cache, **kw)[0] for _ in range(2))
@@ -257,5 +257,8 @@ def test_a_partial_step_moves_renders_and_encodes_only_the_active_robots(encoded
     assert int(after["steps"][0]) == int(after["steps"][2]) == 1
     assert not bool(b["done"][1]) and float(b["reward"][1]) == 0.0
     assert bool((b["pixels"][1] == 0).all()) and bool((b["place_cells"][1] == 0).all())
-    for key in ("pose", "pixels", "place_cells", "pc_node", "reward", "done"):
+    for key in ("pose", "pixels", "pc_node", "reward", "done"):
         assert torch.equal(a[key][[0, 2]], b[key][[0, 2]]), key
+    # the network encodes 2 frames here and 3 there: on some CPUs the BLAS rounds differently
+    # for other batch sizes (float32 rounding, not a different result)
+    torch.testing.assert_close(a["place_cells"][[0, 2]], b["place_cells"][[0, 2]])

@@ -943,7 +943,8 @@ class NavigationTrainer:
         The greedy policy, the env and the chain are deterministic, so robots that start from
         the same pose run the same episode: with ``once_per_start`` only the first of them
         steps and the others get its episode (from the fixed start with compass headings, at
-        most 8 robots step)."""
+        most 8 robots step). On the live chain "the same" holds up to the encoder's float
+        rounding, which on some CPUs depends on how many frames it encodes at once."""
         start = time.perf_counter()
         env = self.eval_env if env is None else env
         n = int(env.batch_size[0])
