@@ -26,6 +26,7 @@ from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.modules import GWR, HierarchicalSFA
 from navhrl.stages.cells_analysis import encode_frames
+from navhrl.stages.common import one_thread
 from navhrl.stages.navigate import env_factory, final_evaluation, make_trainer
 from navhrl.stages.navigate_analysis import node_mean_cells
 from navhrl.trainers.navigation import NavigationTrainer
@@ -122,15 +123,11 @@ def _agent(kind: str, seed: int, episodes: int = EPISODES, learn: bool = True) -
 
 
 def _train(corridor_setup, kind: str, seed: int, learn: bool = True):
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with one_thread():
         cfg = _agent(kind, seed, learn=learn)
         setup = _setup(corridor_setup)
         trainer = make_trainer(cfg, setup)
         history = trainer.train()
-    finally:
-        torch.set_num_threads(threads)
     assert history[0]["episode"] == 0 and history[-1]["episode"] >= cfg.episodes
     return trainer, history, setup
 
@@ -280,9 +277,7 @@ def test_live_chain_runs_each_distinct_start_once(corridor_setup, kind) -> None:
     of robots that share a start pose are stepped once and copied: episode by episode the same
     figures as rendering every robot, and only the distinct starts are rendered."""
     setup = _setup(corridor_setup)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with one_thread():
         trainer = make_trainer(_agent(kind, 0, episodes=32), setup)
         trainer.train()
         for start in ("fixed", "random"):
@@ -301,5 +296,3 @@ def test_live_chain_runs_each_distinct_start_once(corridor_setup, kind) -> None:
                 assert torch.equal(value, episodes_all[key]), key
             if start == "fixed":
                 assert distinct <= 8
-    finally:
-        torch.set_num_threads(threads)
