@@ -50,6 +50,9 @@ env:
 
 paths:
   cache_dir: outputs/cache  # datasets, encoders, maps and agents shared between runs
+  rebuild_damaged: false    # true: a damaged dataset, network, map or pose-grid cache is moved
+                            # aside as <name>.damaged and built again (false: the run stops and
+                            # names the file; agent checkpoints fall back to an intact one)
 
 # stage=all: what it trains and reports
 pipeline:

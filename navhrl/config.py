@@ -246,6 +246,7 @@ class AgentConfig:
 @dataclass
 class PathsConfig:
     cache_dir: str = "outputs/cache"
+    rebuild_damaged: bool = False
 
 
 @dataclass

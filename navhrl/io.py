@@ -35,6 +35,7 @@ __all__ = [
     "write_json",
     "read_json",
     "cache_lock",
+    "set_aside",
     "file_digest",
     "write_manifest",
     "verify_manifest",
@@ -96,6 +97,19 @@ def cache_lock(entry: str | Path) -> FileLock:
     entry = Path(entry)
     entry.parent.mkdir(parents=True, exist_ok=True)
     return FileLock(str(entry.with_name(entry.name + ".lock")))
+
+
+def set_aside(entry: str | Path) -> Path:
+    """Rename a damaged cache file or folder to ``<name>.damaged`` (``<name>.damaged-2``, ... if
+    that exists) beside it, so that it is built again without losing the damaged copy."""
+    entry = Path(entry)
+    target = entry.with_name(f"{entry.name}.damaged")
+    n = 1
+    while target.exists() or target.is_symlink():
+        n += 1
+        target = entry.with_name(f"{entry.name}.damaged-{n}")
+    os.replace(entry, target)
+    return target
 
 
 # ------------------------------------------------------------------ manifests of folders

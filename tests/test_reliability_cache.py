@@ -121,3 +121,49 @@ def test_damaged_cell_network_and_map_data_fail_their_own_stage(tmp_path) -> Non
     with pytest.raises(DamagedFileError, match=r"place_cells\.safetensors is corrupt"):
         cells_stage(cfg, run)
     assert not (run / "summary.json").exists()
+
+
+def test_rebuild_damaged_sets_damaged_entries_aside_and_builds_them_again(tmp_path) -> None:
+    from navhrl.checkpoints import load_module
+    from navhrl.cli import compose_config
+    from navhrl.io import load_tensors
+    from navhrl.stages.cells import trained_encoders
+    from navhrl.stages.common import exploration_dataset
+    from navhrl.stages.maps import trained_maps
+
+    args = ["debug=smoke", f"paths.cache_dir={tmp_path / 'cache'}", "encoder.baseline=false"]
+    cfg = compose_config(args)
+    splits, _, root = exploration_dataset(cfg)
+    frames = {name: split["pixels"].clone() for name, split in splits.items()}
+    del splits  # memory-mapped: truncating the file below would fault a later read
+    nets, _, enc_dir = trained_encoders(cfg)
+    _, _, maps_dir = trained_maps(cfg)
+    net_file, data_file = enc_dir / "place_cells.safetensors", maps_dir / "map_data.safetensors"
+    weights = {k: v.clone() for k, v in nets["place_cells"].state_dict().items()}
+    data = {k: v.clone() for k, v in load_tensors(data_file, "")[0].items()}
+    pixels = next(root.glob("turning/pixels.memmap"))
+    os.truncate(pixels, pixels.stat().st_size // 2)
+    _smash_payload(net_file)
+    os.truncate(data_file, data_file.stat().st_size // 2)
+    damaged = {p: p.read_bytes() for p in (pixels, net_file, data_file)}
+
+    with pytest.raises(DamagedFileError, match=r"pixels\.memmap .*paths\.rebuild_damaged=true"):
+        exploration_dataset(cfg)
+    assert {p: p.read_bytes() for p in damaged} == damaged  # refused: nothing moved or rebuilt
+
+    cfg = compose_config([*args, "paths.rebuild_damaged=true"])
+    rebuilt, info, _ = exploration_dataset(cfg)
+    assert not info["cache_hit"]
+    for name, pixels_before in frames.items():
+        assert torch.equal(rebuilt[name]["pixels"], pixels_before)
+    kept = root.with_name(root.name + ".damaged") / pixels.relative_to(root)
+    assert kept.read_bytes() == damaged[pixels]
+    _, _, _ = trained_maps(cfg)  # the maps stage rebuilds the network and the map data it reads
+    for path in (net_file, data_file):
+        assert path.with_name(path.name + ".damaged").read_bytes() == damaged[path]
+    net = load_module(nets["place_cells"], net_file)
+    for k, v in net.state_dict().items():
+        torch.testing.assert_close(v, weights[k])
+    again, _ = load_tensors(data_file, "")
+    for k, v in data.items():
+        torch.testing.assert_close(again[k], v)

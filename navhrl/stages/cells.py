@@ -24,6 +24,7 @@ from navhrl.stages.common import (
     cache_key,
     exploration_dataset,
     hd_variant,
+    load_or_rebuild,
     make_renderer,
 )
 from navhrl.viz import save_figure
@@ -137,8 +138,9 @@ def _trained_encoders(
         variant = hd_variant(cfg, ("encoder",)) if name == "hd_cells" else ""
         path = folder / f"{name}{variant}.safetensors"
         meta = {"kind": name, "output_dim": dim, "image_shape": list(image_shape)}
-        if path.is_file():
-            nets[name] = load_module(net, path, expect=meta)
+        loaded = load_or_rebuild(cfg, path, load_module, net, path, expect=meta)
+        if loaded is not None:
+            nets[name] = loaded
             log.info("loaded %s from %s", name, path)
             continue
         seqs = _sequences(splits[split_name], sequence_key(cfg, name))

@@ -6,9 +6,10 @@ import hashlib
 import json
 import logging
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
+from typing import Any, TypeVar
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -23,7 +24,7 @@ from navhrl.collectors.exploration import (
 from navhrl.config import layout_from_config
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
-from navhrl.io import cache_lock
+from navhrl.io import DamagedFileError, cache_lock, set_aside
 
 __all__ = [
     "HD_ONLY",
@@ -31,11 +32,38 @@ __all__ = [
     "cache_key",
     "hd_variant",
     "exploration_dataset",
+    "load_or_rebuild",
     "one_thread",
     "torch_threads",
 ]
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+#: how a user asks for damaged cache entries to be built again
+REBUILD_FLAG = "paths.rebuild_damaged=true"
+
+
+def load_or_rebuild(
+    cfg: DictConfig, entry: Path, load: Callable[..., T], *args: Any, **kwargs: Any
+) -> T | None:
+    """``load(*args, **kwargs)`` of the cache entry ``entry`` (a file or folder), or ``None`` when
+    there is no such entry. When a file of it is damaged:
+    with ``paths.rebuild_damaged`` the entry is set aside as ``<name>.damaged`` and ``None``
+    returned, so the caller builds it again; otherwise the error is raised, naming the flag."""
+    if not entry.exists():
+        return None
+    try:
+        return load(*args, **kwargs)
+    except DamagedFileError as err:
+        if not cfg.paths.rebuild_damaged:
+            rebuild = f"run with {REBUILD_FLAG} to build it again (the damaged copy is kept)"
+            advice = f"{err.advice}, or {rebuild}" if err.advice else rebuild
+            raise DamagedFileError(err.path, err.problem, advice) from err
+        moved = set_aside(entry)
+        log.warning("%s %s: moved %s to %s, building it again", err.path, err.problem, entry, moved)
+        return None
 
 
 @contextmanager
@@ -132,9 +160,10 @@ def exploration_dataset(cfg: DictConfig) -> tuple[dict, dict, Path]:
 
 def _exploration_dataset(cfg: DictConfig, root: Path) -> tuple[dict, dict, Path]:
     if (root / "dataset.json").is_file():
-        splits, info = load_dataset(root)
-        log.info("exploration dataset loaded from cache: %s", root)
-        return splits, {**info, "cache_hit": True}, root
+        loaded = load_or_rebuild(cfg, root, load_dataset, root)
+        if loaded is not None:
+            log.info("exploration dataset loaded from cache: %s", root)
+            return loaded[0], {**loaded[1], "cache_hit": True}, root
     renderer = make_renderer(cfg)
     spec = ExplorationSpec(**OmegaConf.to_container(cfg.explore, resolve=True))
     start = time.perf_counter()

@@ -23,6 +23,7 @@ from navhrl.stages.common import (
     cache_key,
     exploration_dataset,
     hd_variant,
+    load_or_rebuild,
     make_renderer,
     one_thread,
 )
@@ -67,7 +68,7 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
         raise ValueError(f"map.hd_frames must be one of {HD_FRAMES}, got {cfg.map.hd_frames!r}")
     pc_path = folder / "map_data.safetensors"
     hd_path = folder / f"map_data{hd_variant(cfg, ('encoder',))}.safetensors"
-    pc, hd = _stored(pc_path), _stored(hd_path)
+    pc, hd = _stored(cfg, pc_path), _stored(cfg, hd_path)
     data = {k: pc[k] for k in PC_DATA if k in pc} | {k: hd[k] for k in HD_DATA if k in hd}
     if len(data) == len(PC_DATA) + len(HD_DATA):
         return data
@@ -85,17 +86,20 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
         data |= {"hd_cells": hd_cells, "hd_pose": hd_pose}
     folder.mkdir(parents=True, exist_ok=True)
     for path, keys in ((pc_path, PC_DATA), (hd_path, HD_DATA)):  # may be one file: two writes
-        stored = _stored(path)
+        stored = _stored(cfg, path)
         if any(k not in stored for k in keys):
             save_tensors(path, stored | {k: data[k].contiguous() for k in keys})
     return data
 
 
-def _stored(path: Path) -> dict[str, torch.Tensor]:
+def _stored(cfg: DictConfig, path: Path) -> dict[str, torch.Tensor]:
     """The cell activities cached in ``path`` (verified against the digest recorded when they
-    were written, and finite), or ``{}`` when there is no such file."""
-    if not path.is_file():
-        return {}
+    were written, and finite), or ``{}`` when there is no such file (or a damaged one was set
+    aside, see :func:`load_or_rebuild`)."""
+    return load_or_rebuild(cfg, path, _verified_tensors, path) or {}
+
+
+def _verified_tensors(path: Path) -> dict[str, torch.Tensor]:
     advice = f"delete {path} to encode the exploration again"
     tensors, _ = load_tensors(path, advice)
     check_finite(tensors, path, advice)
@@ -189,8 +193,10 @@ def _trained_maps(
     ):
         path = folder / f"{name}{hd_variant(cfg) if name == 'hd_gwr' else ''}.safetensors"
         meta = {"kind": name, "n_nodes": size, "dim": int(cells.shape[-1])}
-        if path.is_file():
-            maps[name] = load_module(TopologicalMap(cfg.map.normalise), path, expect=meta)
+        empty = TopologicalMap(cfg.map.normalise)
+        loaded = load_or_rebuild(cfg, path, load_module, empty, path, expect=meta)
+        if loaded is not None:
+            maps[name] = loaded
             continue
         log.info("fitting %s with %d nodes on %d samples", name, size, len(cells))
         gwr = TopologicalMap.fit_to_size(

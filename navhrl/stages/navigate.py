@@ -35,7 +35,7 @@ from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.stages.cells import trained_encoders
-from navhrl.stages.common import HD_ONLY, cache_key, make_renderer
+from navhrl.stages.common import HD_ONLY, cache_key, load_or_rebuild, make_renderer
 from navhrl.stages.maps import maps_folder, trained_maps
 from navhrl.stages.maps_analysis import node_regions
 from navhrl.stages.navigate_analysis import (
@@ -88,8 +88,8 @@ def pose_cache(cfg: DictConfig, renderer, encoder, folder: Path) -> PoseCodeCach
 
 
 def _pose_cache(cfg, renderer, encoder, spacing: float, path: Path) -> PoseCodeCache:
-    if path.is_file():
-        cache = PoseCodeCache.load(path)
+    cache = load_or_rebuild(cfg, path, PoseCodeCache.load, path)
+    if cache is not None:
         log.info("pose-grid cache loaded from %s", path)
         return cache
     start = time.perf_counter()
