@@ -13,7 +13,7 @@ from torchrl.envs.utils import check_env_specs
 from navhrl.envs import PanoramaRenderer, RatLabEnv, World
 from navhrl.envs.navigation_env import NavigationEnv, compass_index
 from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
-from navhrl.io import DamagedFileError
+from navhrl.io import DamagedFileError, save_tensors
 from navhrl.modules import GWR, HierarchicalSFA
 from navhrl.state_io import load_tree, save_tree
 from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
@@ -140,6 +140,14 @@ def test_cache_lookup_interpolates_bilinearly_and_roundtrips(encoded_corridor, t
         PoseCodeCache.load(path)
     path.write_bytes(b"garbage")
     with pytest.raises(DamagedFileError, match=r"cache\.safetensors"):
+        PoseCodeCache.load(path)
+    save_tensors(path, {"cells": cache.cells, "free": cache.free}, {"spacing": "0.5"})
+    with pytest.raises(DamagedFileError, match=r"is not a pose-grid cache \(KeyError\('origin'\)"):
+        PoseCodeCache.load(path)
+    nan_cells = cache.cells.clone()
+    nan_cells.view(-1)[7] = float("nan")
+    PoseCodeCache(cache.origin, cache.spacing, nan_cells, cache.free).save(path)
+    with pytest.raises(DamagedFileError, match=r"NaN or infinite place cells"):
         PoseCodeCache.load(path)
 
 

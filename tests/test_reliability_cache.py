@@ -141,7 +141,7 @@ def test_rebuild_damaged_sets_damaged_entries_aside_and_builds_them_again(tmp_pa
     net_file, data_file = enc_dir / "place_cells.safetensors", maps_dir / "map_data.safetensors"
     weights = {k: v.clone() for k, v in nets["place_cells"].state_dict().items()}
     data = {k: v.clone() for k, v in load_tensors(data_file, "")[0].items()}
-    pixels = next(root.glob("turning/pixels.memmap"))
+    pixels = root / "turning" / "pixels.memmap"
     os.truncate(pixels, pixels.stat().st_size // 2)
     _smash_payload(net_file)
     os.truncate(data_file, data_file.stat().st_size // 2)
@@ -158,7 +158,7 @@ def test_rebuild_damaged_sets_damaged_entries_aside_and_builds_them_again(tmp_pa
         assert torch.equal(rebuilt[name]["pixels"], pixels_before)
     kept = root.with_name(root.name + ".damaged") / pixels.relative_to(root)
     assert kept.read_bytes() == damaged[pixels]
-    _, _, _ = trained_maps(cfg)  # the maps stage rebuilds the network and the map data it reads
+    trained_maps(cfg)  # the maps stage rebuilds the network and the map data it reads
     for path in (net_file, data_file):
         assert path.with_name(path.name + ".damaged").read_bytes() == damaged[path]
     net = load_module(nets["place_cells"], net_file)
@@ -167,3 +167,18 @@ def test_rebuild_damaged_sets_damaged_entries_aside_and_builds_them_again(tmp_pa
     again, _ = load_tensors(data_file, "")
     for k, v in data.items():
         torch.testing.assert_close(again[k], v)
+
+    gwr_file = maps_dir / "pc_gwr.safetensors"  # damaged again: a second copy beside the first
+    gwr_before = {k: v.clone() for k, v in load_tensors(gwr_file, "")[0].items()}
+    for path in (gwr_file, net_file):
+        _smash_payload(path)
+    twice = {p: p.read_bytes() for p in (gwr_file, net_file)}
+    with pytest.raises(DamagedFileError, match=r"place_cells\.safetensors .*rebuild_damaged"):
+        trained_maps(compose_config(args))
+    trained_maps(cfg)
+    assert net_file.with_name("place_cells.safetensors.damaged-2").read_bytes() == twice[net_file]
+    assert gwr_file.with_name("pc_gwr.safetensors.damaged").read_bytes() == twice[gwr_file]
+    gwr_after, _ = load_tensors(gwr_file, "")  # the same map (its header holds fit times)
+    assert gwr_after.keys() == gwr_before.keys()
+    for k, v in gwr_before.items():
+        torch.testing.assert_close(gwr_after[k], v)

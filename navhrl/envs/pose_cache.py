@@ -35,7 +35,7 @@ from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.envs.navigation_env import NavigationEnv, compass_index
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
-from navhrl.io import load_tensors, save_tensors
+from navhrl.io import DamagedFileError, load_tensors, save_tensors
 
 __all__ = ["PoseCodeCache", "CachedNavigationEnv"]
 
@@ -162,9 +162,16 @@ class PoseCodeCache:
     def load(cls, path: str | Path) -> PoseCodeCache:
         """Read a cache written by :meth:`save`, verified against its digest (a damaged file
         raises :class:`navhrl.io.DamagedFileError` naming it)."""
-        tensors, header = load_tensors(path, "delete it: the navigate stage builds it again")
-        ox, oy = (float(v) for v in header["origin"].split(","))
-        return cls((ox, oy), float(header["spacing"]), tensors["cells"], tensors["free"])
+        advice = "delete it to build it again"
+        tensors, header = load_tensors(path, advice)
+        try:
+            ox, oy = (float(v) for v in header["origin"].split(","))
+            spacing, cells, free = float(header["spacing"]), tensors["cells"], tensors["free"]
+        except (KeyError, ValueError) as err:
+            raise DamagedFileError(path, f"is not a pose-grid cache ({err!r})", advice) from None
+        if not torch.isfinite(cells).all():
+            raise DamagedFileError(path, "holds NaN or infinite place cells", advice)
+        return cls((ox, oy), spacing, cells, free)
 
 
 class CachedNavigationEnv(NavigationEnv):

@@ -48,19 +48,19 @@ REBUILD_FLAG = "paths.rebuild_damaged=true"
 def load_or_rebuild(
     cfg: DictConfig, entry: Path, load: Callable[..., T], *args: Any, **kwargs: Any
 ) -> T | None:
-    """``load(*args, **kwargs)`` of the cache entry ``entry`` (a file or folder), or ``None`` when
-    there is no such entry. When a file of it is damaged:
-    with ``paths.rebuild_damaged`` the entry is set aside as ``<name>.damaged`` and ``None``
-    returned, so the caller builds it again; otherwise the error is raised, naming the flag."""
+    """``load(*args, **kwargs)`` of the cache entry ``entry`` (file or folder); ``None`` if there is
+    none, or if it is damaged and ``paths.rebuild_damaged`` set it aside for the caller to rebuild.
+    Otherwise a damaged entry's error is raised, naming the flag."""
     if not entry.exists():
         return None
     try:
         return load(*args, **kwargs)
     except DamagedFileError as err:
         if not cfg.paths.rebuild_damaged:
-            rebuild = f"run with {REBUILD_FLAG} to build it again (the damaged copy is kept)"
+            rebuild = f"run with {REBUILD_FLAG} to move it aside as {entry.name}.damaged and build "
+            rebuild += "it again"
             advice = f"{err.advice}, or {rebuild}" if err.advice else rebuild
-            raise DamagedFileError(err.path, err.problem, advice) from err
+            raise type(err)(err.path, err.problem, advice) from None
         moved = set_aside(entry)
         log.warning("%s %s: moved %s to %s, building it again", err.path, err.problem, entry, moved)
         return None
