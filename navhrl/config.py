@@ -118,6 +118,7 @@ class EncoderConfig:
     baseline: bool = True
     baseline_cells: int = 30
     place_sequences: str = "segment"
+    place_model: str = "sfa"
     hd_pairs: str = "all"
     seed: int = 0
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)

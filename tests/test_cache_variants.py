@@ -100,3 +100,36 @@ def test_hd_projection_refits_only_the_hd_gwr(tmp_path) -> None:
     ):
         with pytest.raises(ValueError, match=match):
             trained_maps(compose_config([*base, *bad]))
+
+
+def test_pca_place_cells_share_the_hd_network_and_feed_the_maps(tmp_path) -> None:
+    from navhrl.modules import HierarchicalSFA, PixelPCA
+    from navhrl.stages.common import exploration_dataset
+
+    base = ["debug=smoke", f"paths.cache_dir={tmp_path}", "encoder.baseline=false"]
+    sfa, pca = compose_config(base), compose_config([*base, "encoder.place_model=pca"])
+    sfa_nets, _, enc_dir = trained_encoders(sfa)
+    before = _stamps(enc_dir)
+    pca_nets, _, pca_enc_dir = trained_encoders(pca)
+    assert pca_enc_dir == enc_dir
+    after = _stamps(enc_dir)
+    assert set(after) - set(before) == {"place_cells.place_model-pca.safetensors"}
+    assert all(after[name] == stamp for name, stamp in before.items())  # nothing retrained
+    assert isinstance(sfa_nets["place_cells"], HierarchicalSFA)
+    assert isinstance(pca_nets["place_cells"], PixelPCA)
+    assert pca_nets["hd_cells"].state_dict().keys() == sfa_nets["hd_cells"].state_dict().keys()
+
+    # the known answer: the whitened top principal components of the turning frames' pixels
+    splits, _, _ = exploration_dataset(pca)
+    pixels = splits["turning"]["pixels"]
+    y = pca_nets["place_cells"](pixels).double()
+    dim = int(pca.encoder.place_cells)
+    cov = torch.cov(y.T)
+    torch.testing.assert_close(cov, torch.eye(dim, dtype=torch.float64), atol=1e-3, rtol=0)
+
+    # the maps (keyed by the encoder group) are built on the PCA place cells, in their own folder
+    _, sfa_data, sfa_maps = trained_maps(sfa)
+    _, pca_data, pca_maps = trained_maps(pca)
+    assert pca_maps != sfa_maps
+    assert pca_data["pc_cells"].shape == sfa_data["pc_cells"].shape
+    assert not torch.allclose(pca_data["pc_cells"], sfa_data["pc_cells"])

@@ -1,8 +1,9 @@
-"""Reusable numerical modules: SFA, ICA, GWR (usable outside the pipeline)."""
+"""Reusable numerical modules: SFA, ICA, GWR, pixel PCA (usable outside the pipeline)."""
 
 from navhrl.modules.gwr import GWR
 from navhrl.modules.hierarchical_sfa import RATLAB_LAYERS, HierarchicalSFA, LayerSpec
 from navhrl.modules.ica import ICA, amari_index
+from navhrl.modules.pixel_pca import PixelPCA
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.modules.quadratic import QuadraticExpansion
 from navhrl.modules.sfa import SFA
@@ -15,6 +16,7 @@ __all__ = [
     "FlatDQN",
     "Standardize",
     "ICA",
+    "PixelPCA",
     "RATLAB_LAYERS",
     "SFA",
     "HierarchicalSFA",

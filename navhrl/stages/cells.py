@@ -12,10 +12,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from safetensors.torch import save_file
 from tensordict import TensorDict
+from torch import nn
 
 from navhrl.checkpoints import load_module, save_module
 from navhrl.io import cache_lock, write_json
-from navhrl.modules import HierarchicalSFA
+from navhrl.modules import HierarchicalSFA, PixelPCA
 from navhrl.modules.sfa import PAIRS
 from navhrl.stages.cells_analysis import entropies, knn_decoding_error, pose_grid, probe, separation
 from navhrl.stages.cells_figures import figure5, figure6
@@ -107,11 +108,27 @@ def slowness_pairs(cfg: DictConfig, name: str) -> str:
     return _network_option(cfg, name, "hd_cells", "hd_pairs", PAIRS, "consecutive")
 
 
-def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[str, Any], Path]:
+#: options that shape only the place-cell network: its file name carries them (``_variant``),
+#: so that changing them retrains neither the HD network nor the baseline beside it
+PLACE_ONLY = frozenset({("encoder", "place_model")})
+
+
+def _variant(cfg: DictConfig, name: str) -> str:
+    """File-name suffix of network ``name``: :func:`hd_variant` for the HD network, the place-cell
+    model for the place cells when it is not the SFA network (``".place_model-pca"``)."""
+    if name == "hd_cells":
+        return hd_variant(cfg, ("encoder",))
+    if name == "place_cells" and cfg.encoder.place_model != "sfa":
+        return f".place_model-{cfg.encoder.place_model}"
+    return ""
+
+
+def trained_encoders(cfg: DictConfig) -> tuple[dict[str, nn.Module], dict[str, Any], Path]:
     """The stage's networks, trained once per config and cached as safetensors checkpoints
-    (``<name>.safetensors``; the HD network's name carries :func:`hd_variant`)."""
+    (``<name>.safetensors``; the HD network's and a PCA place-cell model's names carry their
+    variants)."""
     splits, _, _ = exploration_dataset(cfg)
-    key = cache_key(cfg, "world", "camera", "explore", "encoder", ignore=HD_ONLY)
+    key = cache_key(cfg, "world", "camera", "explore", "encoder", ignore=HD_ONLY | PLACE_ONLY)
     folder = Path(cfg.paths.cache_dir) / "encoders" / f"{cfg.world.layout}-{key}"
     with cache_lock(folder):
         nets, timings = _trained_encoders(cfg, splits, folder)
@@ -120,7 +137,7 @@ def trained_encoders(cfg: DictConfig) -> tuple[dict[str, HierarchicalSFA], dict[
 
 def _trained_encoders(
     cfg: DictConfig, splits: dict, folder: Path
-) -> tuple[dict[str, HierarchicalSFA], dict[str, Any]]:
+) -> tuple[dict[str, nn.Module], dict[str, Any]]:
     c = cfg.camera
     image_shape = (c.height, c.width, 3)
     nets, timings = {}, {}
@@ -133,9 +150,12 @@ def _trained_encoders(
                 f"dataset has none (set explore.{split_name}_frames > 0)"
             )
         dim = int(cfg.encoder[dim_key])
-        net = make_encoder(cfg.encoder, dim, image_shape, slowness_pairs(cfg, name))
+        if name == "place_cells" and cfg.encoder.place_model == "pca":
+            net = PixelPCA(dim, image_shape, seed=int(cfg.encoder.seed))
+        else:
+            net = make_encoder(cfg.encoder, dim, image_shape, slowness_pairs(cfg, name))
         net = net.to(cfg.device)
-        variant = hd_variant(cfg, ("encoder",)) if name == "hd_cells" else ""
+        variant = _variant(cfg, name)
         path = folder / f"{name}{variant}.safetensors"
         meta = {"kind": name, "output_dim": dim, "image_shape": list(image_shape)}
         loaded = load_or_rebuild(cfg, path, load_module, net, path, expect=meta)
@@ -169,7 +189,7 @@ def _trained_encoders(
     return nets, timings
 
 
-def _check_trained(net: HierarchicalSFA, name: str, path: Path) -> None:
+def _check_trained(net: nn.Module, name: str, path: Path) -> None:
     """A network that trained to NaN or infinite weights fails here, before it is saved."""
     for key, value in net.state_dict().items():
         if isinstance(value, torch.Tensor) and value.is_floating_point():

@@ -97,6 +97,7 @@ ANALYSIS_KEYS = ("analysis", "resume", "final_eval_episodes")
 NEUTRAL = {
     ("camera", "wall_landmarks"): 0.0,
     ("encoder", "place_sequences"): "segment",
+    ("encoder", "place_model"): "sfa",
     ("encoder", "hd_pairs"): "consecutive",
     ("map", "hd_projection"): 0,
     ("agent", "neighbour_subgoals"): False,
