@@ -55,6 +55,7 @@ BAD = [
     (["agent.gamma=0"], "agent.gamma=0.0", r"a number in \(0, 1\]"),
     (["agent.gamma=1.5"], "agent.gamma=1.5", r"a number in \(0, 1\]"),
     (["agent.loss_function=foo"], "agent.loss_function='foo'", "one of 'l2', 'smooth_l1', 'l1'"),
+    (["encoder.place_model=cnn"], "encoder.place_model='cnn'", "one of 'sfa', 'pca'"),
     (["agent.low.batch_size=9000"], "agent.low.batch_size=9000", "at most agent.low.buffer_size"),
     (["map.nodes=1"], "map.nodes=1", r"an integer >= 2 \(the PC-GWR.s n_nodes must be >= 2, got 1"),
     (["env.body_radius=0"], "env.body_radius=0.0", "a number > 0"),
