@@ -173,6 +173,7 @@ RULES: dict[str, Rule] = {
     "agent.loss_function": one_of("l2", "smooth_l1", "l1"),
     "agent.max_grad_norm": optional(positive()),
     "agent.input_clip": optional(positive()),
+    "agent.input_noise": non_negative(),
     "agent.encoding": one_of("cache", "live"),
     "agent.cache_spacing": positive(),
     "agent.hindsight": at_least(0),

@@ -143,6 +143,39 @@ def test_learn_spends_the_credit_in_whole_batches() -> None:
     assert learner.credit == pytest.approx(1.2) and len(learner.buffer) == 20
 
 
+def test_input_noise_perturbs_replayed_cells_by_the_given_std_and_resumes() -> None:
+    def learner(noise):
+        return DoubleDQN(
+            FlatDQN(3, 4, hidden=(8,)), ["place_cells"], 4, lr=1e-2, gamma=GAMMA,
+            buffer_size=4096, batch_size=4096, warmup=4096, seed=3, input_noise=noise,
+        )  # fmt: skip
+
+    std = torch.tensor([0.0, 0.5, 2.0])
+    noisy, clean = learner({"place_cells": std}), learner(None)
+    batch = _batch(4096)
+    batch["next", "place_cells"] = batch["place_cells"].clone()  # s' = s: the noise tells apart
+    got = noisy._with_noise(batch.clone())
+    assert torch.equal(clean._with_noise(batch.clone())["place_cells"], batch["place_cells"])
+    delta, delta_next = (
+        got["place_cells"] - batch["place_cells"],
+        got["next", "place_cells"] - batch["place_cells"],
+    )
+    assert torch.equal(delta[:, 0], torch.zeros(4096))  # a zero std leaves the cell as it is
+    torch.testing.assert_close(delta.std(0)[1:], std[1:], rtol=0.05, atol=0)
+    torch.testing.assert_close(delta_next.std(0)[1:], std[1:], rtol=0.05, atol=0)
+    assert abs(float(torch.corrcoef(torch.stack([delta[:, 2], delta_next[:, 2]]))[0, 1])) < 0.05
+    for key in ("action", ("next", "reward")):
+        assert torch.equal(got[key], batch[key])
+    # the noise generator is part of the learner's state: a resumed learner draws the same noise
+    state = noisy.state_dict()
+    first = noisy._with_noise(batch.clone())["place_cells"]
+    resumed = learner({"place_cells": std})
+    resumed.load_state_dict(state)
+    assert torch.equal(resumed._with_noise(batch.clone())["place_cells"], first)
+    with pytest.raises(ValueError, match=r"input_noise keys \['pose'\] are not in in_keys"):
+        learner({"pose": std})
+
+
 def test_learner_updates_and_copies_target_every_c_steps() -> None:
     torch.manual_seed(0)
     learner = DoubleDQN(

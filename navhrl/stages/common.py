@@ -106,6 +106,7 @@ NEUTRAL = {
     ("agent", "validation_episodes"): 0,
     ("agent", "target_entry"): False,
     ("agent", "action_repeat"): 1,
+    ("agent", "input_noise"): 0.0,
     ("agent", "discount_unit"): "step",
     ("agent", "option_unit"): "step",
     ("agent", "node_change_per"): "step",

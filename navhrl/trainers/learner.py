@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import copy
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +80,10 @@ class DoubleDQN:
             (greedy and random choices) and in the Double-DQN target (the online network's
             ``argmax_a'`` at ``s'`` only over the actions allowed in ``s'``); ``None``: all
             actions always allowed.
+        input_noise: per observation key, the standard deviations ``[D]`` of Gaussian noise
+            added to that key of every replayed transition, at ``s`` and ``s'`` independently
+            (data augmentation: the policy learns to ignore differences of that size); drawn
+            from a generator of its own, seeded with ``seed + 1``. ``None``: no noise.
     """
 
     def __init__(
@@ -103,6 +107,7 @@ class DoubleDQN:
         device: torch.device | str = "cpu",
         seed: int = 0,
         action_mask_key: str | None = None,
+        input_noise: Mapping[str, torch.Tensor] | None = None,
     ) -> None:
         if not 0 < gamma <= 1:
             raise ValueError(f"gamma must be in (0, 1], got {gamma}")
@@ -157,6 +162,14 @@ class DoubleDQN:
             storage=LazyTensorStorage(int(buffer_size), device=self.device),
             generator=torch.Generator(device=self.device).manual_seed(int(seed)),
         )
+        unknown = sorted(set(input_noise or {}) - set(self.in_keys))
+        if unknown:
+            raise ValueError(f"input_noise keys {unknown} are not in in_keys {self.in_keys}")
+        self.input_noise = {
+            k: torch.as_tensor(v, dtype=torch.float32, device=self.device)
+            for k, v in (input_noise or {}).items()
+        }
+        self.noise_rng = torch.Generator(device=self.device).manual_seed(int(seed) + 1)
         self.updates_per_transition = float(updates_per_transition)
         self.warmup = int(batch_size if warmup is None else warmup)
         self.max_grad_norm = max_grad_norm
@@ -227,11 +240,20 @@ class DoubleDQN:
         due = int(self.credit)
         if due < 1:
             return 0
-        samples = self.buffer.sample(due * self.batch_size)
+        samples = self._with_noise(self.buffer.sample(due * self.batch_size))
         for i in range(due):
             self.last_loss = self.update(samples[i * self.batch_size : (i + 1) * self.batch_size])
         self.credit -= due
         return due
+
+    def _with_noise(self, batch: TensorDictBase) -> TensorDictBase:
+        """``batch`` with :attr:`input_noise` added to its observations at ``s`` and ``s'``."""
+        for key, std in self.input_noise.items():
+            for k in (key, ("next", key)):
+                x = batch.get(k)
+                noise = torch.randn(x.shape, generator=self.noise_rng, device=x.device)
+                batch.set(k, x + noise.to(x.dtype) * std)
+        return batch
 
     # ---------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
@@ -246,6 +268,7 @@ class DoubleDQN:
             "updates": self.updates,
             "transitions": self.transitions,
             "last_loss": self.last_loss,
+            "noise_rng": self.noise_rng.get_state(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -257,6 +280,8 @@ class DoubleDQN:
         self.updates = int(state["updates"])
         self.transitions = int(state["transitions"])
         self.last_loss = float(state["last_loss"])
+        if "noise_rng" in state:  # checkpoints written before input noise existed have none
+            self.noise_rng.set_state(state["noise_rng"])
 
     def save_buffer(self, path: str | Path) -> None:
         """The replay memory, its write cursor and its sampling generator as one safetensors

@@ -114,6 +114,17 @@ def latest_checkpoint(folder: str | Path) -> Path | None:
     return newest_intact(folder)
 
 
+def _input_noise(
+    cfg: AgentConfig, cell_stats: tuple[torch.Tensor, torch.Tensor] | None
+) -> dict[str, torch.Tensor] | None:
+    """The replayed place cells' noise std (``agent.input_noise`` x each cell's std)."""
+    if not cfg.input_noise:
+        return None
+    if cell_stats is None:
+        raise ValueError("agent.input_noise needs the place cells' std (cell_stats)")
+    return {"place_cells": float(cfg.input_noise) * cell_stats[1].float()}
+
+
 def _learner(
     level: LevelConfig,
     net: torch.nn.Module,
@@ -123,6 +134,7 @@ def _learner(
     device: torch.device,
     seed: int,
     action_mask_key: str | None = None,
+    input_noise: dict[str, torch.Tensor] | None = None,
 ) -> DoubleDQN:
     return DoubleDQN(
         net,
@@ -143,6 +155,7 @@ def _learner(
         device=device,
         seed=seed,
         action_mask_key=action_mask_key,
+        input_noise=input_noise,
     )
 
 
@@ -299,10 +312,11 @@ class NavigationTrainer:
                 if net is not None:
                     net.norm.set(*cell_stats, clip=cfg.input_clip)
         low_keys = ["place_cells", "subgoal"] if self.hierarchical else ["place_cells"]
+        noise = _input_noise(cfg, cell_stats)
         self.no_reverse = bool(cfg.no_reverse)
         self.low = _learner(
             cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed,
-            "action_mask" if self.no_reverse else None,
+            "action_mask" if self.no_reverse else None, noise,
         )  # fmt: skip
         self.high = (
             _learner(
@@ -314,6 +328,7 @@ class NavigationTrainer:
                 self.device,
                 cfg.seed + 1,
                 "action_mask" if self.mask_current_node else None,
+                noise,
             )
             if self.hierarchical
             else None
