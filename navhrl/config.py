@@ -193,7 +193,7 @@ class AgentConfig:
     max_grad_norm: Any = 10.0
     normalize_inputs: bool = True
     input_clip: Any = 5.0
-    input_noise: float = 0.0
+    input_noise: float = 0.2
     encoding: str = "cache"
     cache_spacing: float = 0.25
     smdp: bool = True

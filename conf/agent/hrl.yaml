@@ -14,9 +14,9 @@ loss_function: smooth_l1     # Huber TD loss (the squared loss diverged at this 
 max_grad_norm: 10.0          # gradient-norm clip (same reason)
 normalize_inputs: true       # standardise place cells by their exploration mean/std (not in paper)
 input_clip: 5.0              # ... and clip them to +-5 std (ICA tails; null: no clip)
-input_noise: 0.0             # Gaussian noise on the place cells of replayed transitions, in
-                             # exploration std (0: none; the cache's interpolation differs from
-                             # the live network by 0.1-0.2 std on average)
+input_noise: 0.2             # Gaussian noise on the place cells of replayed transitions, in
+                             # exploration std: the cache's interpolation differs from the live
+                             # network by 0.1-0.2 std on average (not in the paper; 0: none)
 encoding: cache              # training observations: cache (the real place-cell network on a pose
                              # grid, interpolated) or live (render + encode every step); the final
                              # evaluation always runs live

@@ -10,6 +10,7 @@ envs: 1                      # Algorithm 1: one robot
 loss_function: l2            # squared TD error, the gradient of Eq. 6-7
 max_grad_norm: null          # no gradient clipping
 hindsight: 0                 # no relabelling
+input_noise: 0.0             # no noise on replayed inputs
 action_repeat: 1             # a decision every env step
 discount_unit: step
 option_unit: step

@@ -117,11 +117,13 @@ def latest_checkpoint(folder: str | Path) -> Path | None:
 def _input_noise(
     cfg: AgentConfig, cell_stats: tuple[torch.Tensor, torch.Tensor] | None
 ) -> dict[str, torch.Tensor] | None:
-    """The replayed place cells' noise std (``agent.input_noise`` x each cell's std)."""
+    """The replayed place cells' noise std (``agent.input_noise`` x each cell's std); without
+    ``cell_stats`` none, as without them the inputs are not standardised either."""
     if not cfg.input_noise:
         return None
     if cell_stats is None:
-        raise ValueError("agent.input_noise needs the place cells' std (cell_stats)")
+        log.warning("agent.input_noise=%s needs the place cells' std: no noise", cfg.input_noise)
+        return None
     return {"place_cells": float(cfg.input_noise) * cell_stats[1].float()}
 
 
