@@ -176,6 +176,27 @@ def test_input_noise_perturbs_replayed_cells_by_the_given_std_and_resumes() -> N
         learner({"pose": std})
 
 
+def test_learn_trains_on_the_noisy_cells() -> None:
+    """The noise reaches the updates: with a zero std they equal the clean learner's, with a
+    positive one they differ."""
+
+    def trained(noise):
+        torch.manual_seed(0)
+        learner = DoubleDQN(
+            FlatDQN(3, 4, hidden=(8,)), ["place_cells"], 4, lr=1e-2, gamma=GAMMA,
+            buffer_size=64, batch_size=8, warmup=8, seed=3, input_noise=noise,
+        )  # fmt: skip
+        learner.extend(_batch(16))
+        assert learner.learn() == 16
+        return [p.detach().clone() for p in learner.online_params]
+
+    clean = trained(None)
+    silent = trained({"place_cells": torch.zeros(3)})
+    noisy = trained({"place_cells": torch.full((3,), 0.5)})
+    assert all(torch.equal(a, b) for a, b in zip(clean, silent, strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(clean, noisy, strict=True))
+
+
 def test_learner_updates_and_copies_target_every_c_steps() -> None:
     torch.manual_seed(0)
     learner = DoubleDQN(
