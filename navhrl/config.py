@@ -180,7 +180,73 @@ class AgentRewardsConfig:
 @dataclass
 class AgentConfig:
     """The navigation agent and its training run (Section 4.3 / 5.4, Algorithm 1); the defaults
-    are ``agent=hrl``'s recipe (conf/agent/hrl.yaml explains each value)."""
+    are ``agent=hrl``'s recipe (conf/agent/hrl.yaml explains each value).
+
+    The agent's rules, as :class:`navhrl.trainers.navigation.NavigationTrainer` applies them:
+
+        mask_current_node: H_DQN never picks the node the robot is in (greedy, random and in
+            the Double-DQN target's ``argmax``). Otherwise that choice is a one-step option with
+            ``R = 0`` ("stay"), an absorbing choice of value 0 that a greedy H_DQN whose other
+            values are still negative (the target not yet found) repeats for the whole
+            episode; Figure 10 too generates a new subgoal on every node change.
+        timeout_ends_episode: an option that times out without reaching its subgoal is a
+            failure (Section 5.4.1: "the episode terminates without a positive reward. This
+            encourages the high-level policy to always select the nearby subgoals"): terminal for
+            H_DQN's transition, and outside phase 1 it ends the episode (the robot restarts;
+            in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
+            is not a state of the option). False: only the option ends.
+        hindsight: relabel up to this many of each robot's latest low-level steps with the node
+            it has just entered (with a known ``target_node``: the target's node when it
+            reached the target, not when it entered that node) as their subgoal (reached on the
+            entering step, +0.2 and terminal; -0.01 before), stored in D_L next to the real
+            transitions without extra updates (more positive examples for L_DQN; after
+            Andrychowicz et al.'s hindsight experience replay). Not in the paper; 0: off.
+        target_subgoal: learn the target's PC-GWR node from experience (``target_node``: the
+            node most often current when a training episode reached the target; unknown until
+            one did). The target is a point (within ``target_radius``) inside that node's region,
+            so entering the node does not reach it: once the node is known, an option whose
+            subgoal is the target's node ends at the target instead (L_DQN gets the subgoal
+            reward there), and H_DQN may pick that node while the robot is in it (the
+            current-node mask exempts it). False: every subgoal is reached by
+            entering its node.
+        target_entry: with ``target_subgoal``, an option towards the target's node that starts
+            *outside* it ends on entering it, like any other; only one that starts inside it
+            (H_DQN picks the node it is in) ends at the target. Otherwise (False)
+            every option towards that node ends at the target, so from a neighbouring node one
+            option has to cover the whole way to the target point. Needs ``hindsight`` <= 1.
+        neighbour_subgoals: H_DQN may pick only the map neighbours of the robot's node along
+            ``subgoal_edges`` (and the target's node from itself, once known): the topological
+            map says which subgoals one option can reach. Not in the paper (its H_DQN learns
+            that from failed options); needs ``mask_current_node``.
+        no_return: H_DQN never picks the node the robot was in before it entered its current
+            node (unless no other subgoal is allowed): no two-node ping-pong across a region
+            border, where each option takes one step. Not in the paper; needs
+            ``mask_current_node``.
+        no_reverse: the low level (and the flat baseline) never chooses the exact reverse of
+            the robot's last move, greedy, random and in the Double-DQN target's ``argmax``
+            (:mod:`navhrl.trainers.no_reverse`): no two-step loops at region borders. Not in the
+            paper.
+        action_repeat: the low level (and the flat baseline) repeats each chosen compass move
+            for up to this many steps, stopping early when the PC-GWR node changes or L_DQN's
+            episode, the option or the episode ends; one decision is one transition discounted
+            by ``gamma^n`` (:mod:`navhrl.trainers.action_repeat`; frame-skip, Mnih et al.
+            2015). Not in the paper; 1: a decision every step. Hindsight then
+            relabels the last decision only (``hindsight`` must be 0 or 1).
+        smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
+            semi-MDP form of Eq. 4), else by ``gamma`` once per option
+            (Eq. 6 as printed; see :mod:`navhrl.trainers.options` for why it matters here).
+        discount_unit: with ``action_repeat > 1``, ``"step"`` discounts by ``gamma``
+            per env step; ``"decision"`` by ``gamma`` per L_DQN decision (a repeated move's
+            rewards are summed, as in Mnih et al. 2015's frame-skip), and ``M`` in ``gamma^M``
+            counts decisions. Not in the paper (which has no action repeat).
+        option_unit: with ``action_repeat > 1``, an option times out after ``option_steps`` env
+            steps (``"step"``) or L_DQN decisions (``"decision"``).
+        node_change_per: the extrinsic ``-0.05`` of a "high-level state change" (Sec. 5.4.1) on
+            every step whose PC-GWR node differs from the previous step's (``"step"``),
+            or once per option, on its last step, when its end node differs from its start node
+            (``"option"``: the high level's state as the high level sees it, at its decisions;
+            not the jitter of the best-matching node at region borders). HRL only.
+    """
 
     kind: str = "hrl"
     episodes: int = 44000

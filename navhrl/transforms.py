@@ -3,6 +3,11 @@
 ``RatLabEnv -> EncoderTransform(place-cell network, "pixels" -> "place_cells")
 -> EncoderTransform(HD-cell network, "pixels" -> "hd_cells")`` gives an env whose observations
 carry the cell activities (Section 4.1); a map transform adds ``pc_node`` (Section 4.2).
+
+:class:`PoseCacheTransform` is the drop-in for the place-cell ``EncoderTransform`` that training
+uses: the same network's cells, precomputed on a pose grid (:class:`PoseCodeCache`) and looked
+up at the env's ``pose`` instead of rendered and encoded, on an env built with
+``pixels=False``. Both chains are ``TransformedEnv(NavigationEnv, Compose(cells, MapTransform))``.
 """
 
 from __future__ import annotations
@@ -12,7 +17,9 @@ from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-__all__ = ["EncoderTransform", "MapTransform"]
+from navhrl.envs.pose_cache import PoseCodeCache
+
+__all__ = ["EncoderTransform", "MapTransform", "PoseCacheTransform"]
 
 
 class EncoderTransform(Transform):
@@ -25,6 +32,8 @@ class EncoderTransform(Transform):
         out_key: the observation it adds (``"place_cells"``, ``"hd_cells"``).
         out_dim: output size; defaults to ``module.output_dim``.
         batch_size: frames per forward call, bounding memory for large env batches.
+        input_dims: trailing dimensions of one input (3 for images ``[H, W, C]``; 1 for poses,
+            which the ideal place cells read).
     """
 
     def __init__(
@@ -34,11 +43,13 @@ class EncoderTransform(Transform):
         out_key: str = "place_cells",
         out_dim: int | None = None,
         batch_size: int = 1024,
+        input_dims: int = 3,
     ) -> None:
         super().__init__(in_keys=[in_key], out_keys=[out_key])
         self.module = module
         self.out_dim = int(out_dim if out_dim is not None else module.output_dim)
         self.batch_size = int(batch_size)
+        self.input_dims = int(input_dims)
 
     def _check_trained(self) -> None:
         if not getattr(self.module, "is_trained", True):
@@ -50,8 +61,9 @@ class EncoderTransform(Transform):
     @torch.no_grad()
     def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
         self._check_trained()
-        lead = obs.shape[:-3]
-        flat = obs.reshape(-1, *obs.shape[-3:])
+        k = self.input_dims
+        lead = obs.shape[:-k]
+        flat = obs.reshape(-1, *obs.shape[-k:])
         parts = [
             self.module(flat[i : i + self.batch_size]) for i in range(0, len(flat), self.batch_size)
         ]
@@ -111,5 +123,39 @@ class MapTransform(Transform):
         device = observation_spec[self.in_keys[0]].device
         observation_spec[self.out_keys[0]] = Categorical(
             n=int(self.gwr.n_nodes), shape=observation_spec.shape, dtype=torch.int64, device=device
+        )
+        return observation_spec
+
+
+class PoseCacheTransform(Transform):
+    """Add the place cells of a :class:`PoseCodeCache` at each robot's ``pose`` (``[..., 3]``:
+    x, y, heading): the trained network's cells, interpolated between grid poses
+    (:meth:`PoseCodeCache.lookup`). The cells stand in for rendering and encoding; the pose
+    itself never reaches the agent (it reads ``place_cells`` and the map's node).
+
+    Args:
+        cache: the pose-grid cache of the trained place-cell network.
+        in_key: the pose observation it reads.
+        out_key: the observation it adds.
+    """
+
+    def __init__(
+        self, cache: PoseCodeCache, in_key: str = "pose", out_key: str = "place_cells"
+    ) -> None:
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        self.cache = cache
+
+    def _apply_transform(self, pose: torch.Tensor) -> torch.Tensor:
+        if self.cache.cells.device != pose.device:
+            self.cache = self.cache.to(pose.device)
+        return self.cache.lookup(pose[..., :2], pose[..., 2])
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        device = observation_spec[self.in_keys[0]].device
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=(*observation_spec.shape, self.cache.n_cells), dtype=torch.float32, device=device
         )
         return observation_spec

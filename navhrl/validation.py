@@ -148,7 +148,7 @@ RULES: dict[str, Rule] = {
     "encoder.noise_var": non_negative(),
     "encoder.chunk_size": at_least(1),
     "encoder.place_sequences": one_of("segment", "robot"),
-    "encoder.place_model": one_of("sfa", "pca"),
+    "encoder.place_model": one_of("sfa", "pca", "ideal"),
     "encoder.hd_pairs": one_of("consecutive", "all"),
     "map.nodes": _nodes("PC-GWR"),
     "map.hd_nodes": _nodes("HD-GWR"),

@@ -12,13 +12,14 @@ import dataclasses
 
 import torch
 from torch import nn
-from torchrl.envs import TransformedEnv
+from torchrl.envs import Compose, TransformedEnv
 
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs import Layout, PanoramaRenderer, World
-from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.envs.navigation_env import NavigationEnv
+from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.trainers.navigation import NavigationTrainer
-from navhrl.transforms import MapTransform
+from navhrl.transforms import MapTransform, PoseCacheTransform
 
 CORRIDOR = Layout(
     name="corridor",
@@ -55,23 +56,25 @@ class BandMap(nn.Module):
 
 
 def env_factory(cache: PoseCodeCache, node_map: int | nn.Module, world: World, **env_kw):
-    """``make_env(batch, start_mode, seed)``: the cached env -> ``MapTransform(node_map)`` (an
-    int: a :class:`BandMap` of that many nodes)."""
+    """``make_env(batch, start_mode, seed)``: ``NavigationEnv(pixels=False)`` ->
+    ``PoseCacheTransform(cache)`` -> ``MapTransform(node_map)`` (an int: a :class:`BandMap` of
+    that many nodes)."""
     renderer = PanoramaRenderer(world)
     if isinstance(node_map, int):
         node_map = BandMap(node_map)
 
     def make_env(batch: int, start_mode: str, seed: int) -> TransformedEnv:
-        env = CachedNavigationEnv(
-            cache,
+        env = NavigationEnv(
             world,
             batch_size=batch,
             seed=seed,
             start_mode=start_mode,
             renderer=renderer,
+            pixels=False,
             **env_kw,
         )
-        return TransformedEnv(env, MapTransform(node_map, "place_cells", "pc_node"))
+        cells = PoseCacheTransform(cache, "pose", "place_cells")
+        return TransformedEnv(env, Compose(cells, MapTransform(node_map, "place_cells", "pc_node")))
 
     return make_env
 

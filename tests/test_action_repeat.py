@@ -82,12 +82,12 @@ def test_a_decision_repeats_its_action_until_the_node_changes(corridor) -> None:
     goal = torch.nn.functional.one_hot(torch.tensor([3]), 4).float()
     assert torch.equal(td["subgoal"], goal) and torch.equal(td["next", "subgoal"], goal)
     # hindsight: the same decision towards node 1, reached on its 4th step
-    her = trainer._decision_hindsight(infos[3])
+    her = trainer._hindsight(infos[3])
     assert her.shape == (1,) and int(her["subgoal"][0].argmax()) == 1
     expect = STEP * (1 + GAMMA + GAMMA**2) + GAMMA**3 * REACHED
     assert math.isclose(float(her["next", "reward"][0, 0]), expect, rel_tol=1e-6)
     assert bool(her["next", "terminated"][0, 0]) and int(her["steps_to_next_obs"][0, 0]) == 4
-    assert trainer._decision_hindsight(infos[2]).shape == (0,)  # nothing ended there
+    assert trainer._hindsight(infos[2]).shape == (0,)  # nothing ended there
 
 
 def test_a_decision_lasts_at_most_repeat_steps(corridor) -> None:
@@ -132,7 +132,7 @@ def test_discount_per_decision_sums_the_steps_and_counts_decisions_in_m(corridor
     assert high.shape == (1,) and int(high["option_steps"][0, 0]) == 4  # env steps
     assert int(high["steps_to_next_obs"][0, 0]) == 2  # gamma^M, M = decisions
     assert math.isclose(float(high["next", "reward"][0, 0]), -0.05 * GAMMA, rel_tol=1e-6)
-    her = trainer._decision_hindsight(infos[3])  # the same decision towards node 1: undiscounted
+    her = trainer._hindsight(infos[3])  # the same decision towards node 1: undiscounted
     assert math.isclose(float(her["next", "reward"][0, 0]), STEP + REACHED, rel_tol=1e-6)
     # per env step (the default) the same walk: M = 4 steps, the change on step 4
     trainer = _trainer(corridor, repeat=2, hindsight=1)

@@ -14,8 +14,9 @@ from torchrl.envs.transforms import Transform
 from navhrl.envs import World
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.stages.navigate import make_trainer
+from navhrl.trainers.evaluation import distinct_starts
 from navhrl.trainers.learner import DoubleDQN
-from navhrl.trainers.navigation import NavigationTrainer, distinct_starts
+from navhrl.trainers.navigation import NavigationTrainer
 from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 from tests.nav_worlds import (
     CORRIDOR,
@@ -611,7 +612,7 @@ def test_hindsight_relabels_the_steps_into_the_entered_node(corridor) -> None:
     out = []
     for _ in range(3):  # x: 1.5, 2.0, 2.5
         info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
-        out.append(trainer._hindsight_transitions(info))
+        out.append(trainer._hindsight(info))
     assert [t.shape[0] for t in out] == [0, 0, 3]
     td = out[-1]  # newest first: the entering step, then the two before it
     assert bool((td["subgoal"].argmax(-1) == 1).all()) and bool((td["action"] == 0).all())
@@ -619,7 +620,7 @@ def test_hindsight_relabels_the_steps_into_the_entered_node(corridor) -> None:
     assert td["next", "terminated"].reshape(-1).tolist() == [True, False, False]
     assert torch.equal(td["next", "place_cells"][1], td["place_cells"][0])  # a chain of steps
     info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)  # x = 3: no entry
-    assert trainer._hindsight_transitions(info).shape[0] == 0
+    assert trainer._hindsight(info).shape[0] == 0
 
 
 def _knowing_target(trainer: NavigationTrainer, node: int | None) -> NavigationTrainer:
@@ -653,7 +654,7 @@ def test_the_target_nodes_option_ends_at_the_target(corridor, target_node) -> No
     assert len(infos) == 3 and bool(last["at_target"][0]) and bool(last["reached"][0])
     assert math.isclose(float(last["r_i"][0]), 0.2, abs_tol=1e-6)
     # in the target's node, H_DQN may still pick it (the current-node mask exempts it)
-    mask = trainer._subgoal_mask(torch.tensor([3, 1]))
+    mask = trainer.subgoal_rules.mask(torch.tensor([3, 1]))
     assert mask.tolist() == [[True, True, True, True], [True, False, True, True]]
     table = trainer.subgoals()
     assert len(table) == 4 and all(g != k or k == 3 for k, g in enumerate(table))
@@ -695,7 +696,7 @@ def test_hindsight_with_a_target_node_relabels_reaching_the_target(corridor) -> 
     out = []
     for _ in range(3):
         info, obs = trainer._step(trainer.env, obs, trainer.tracker, explore=True)
-        out.append(trainer._hindsight_transitions(info))
+        out.append(trainer._hindsight(info))
     assert [t.shape[0] for t in out] == [0, 0, 3]  # entering node 3 is not reaching it
     td = out[-1]
     assert bool((td["subgoal"].argmax(-1) == 3).all())
@@ -715,7 +716,7 @@ def test_neighbour_subgoals_follow_the_map_edges(corridor, target_node) -> None:
         target_subgoal=True, subgoal_edges=chain,
     )  # fmt: skip
     _knowing_target(trainer, target_node)
-    mask = trainer._subgoal_mask(torch.tensor([0, 1, 2, 3]))
+    mask = trainer.subgoal_rules.mask(torch.tensor([0, 1, 2, 3]))
     expected = [
         [False, True, False, False],
         [True, False, True, False],
@@ -769,7 +770,7 @@ def test_no_return_masks_the_node_the_robot_came_from(corridor) -> None:
         cache.cells[::6, 4, 0], subgoal_edges=chain, no_return=True,
     )  # fmt: skip
     nodes, last = torch.tensor([1, 1, 3, 2]), torch.tensor([0, -1, 2, 3])
-    assert trainer._subgoal_mask(nodes, last).tolist() == [
+    assert trainer.subgoal_rules.mask(nodes, last).tolist() == [
         [False, False, True, False],  # came from 0: only 2
         [True, False, True, False],  # no last node: both neighbours
         [False, False, True, False],  # dead end: going back is the only choice
@@ -806,7 +807,7 @@ def test_target_entry_ends_outside_options_on_entering_the_target_node(corridor)
     assert bool(entering["reached"][0]) and bool(entering["option_end"][0])
     assert math.isclose(float(entering["r_i"][0]), 0.2, abs_tol=1e-6)
     assert int(last["start"][0]) == 3 and bool(last["at_target"][0]) and bool(last["reached"][0])
-    her = trainer._hindsight_transitions(entering)
+    her = trainer._hindsight(entering)
     assert her.shape == (1,) and int(her["subgoal"][0].argmax()) == 3
     assert float(her["next", "reward"][0, 0]) == pytest.approx(0.2)
     with pytest.raises(ValueError, match="target_entry works with hindsight 0 or 1, got 2"):

@@ -12,12 +12,12 @@ from torchrl.envs.utils import check_env_specs
 
 from navhrl.envs import PanoramaRenderer, RatLabEnv, World
 from navhrl.envs.navigation_env import NavigationEnv, compass_index
-from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.io import DamagedFileError, save_tensors
 from navhrl.modules import GWR, HierarchicalSFA
 from navhrl.state_io import load_tree, save_tree
 from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
-from navhrl.transforms import EncoderTransform, MapTransform
+from navhrl.transforms import EncoderTransform, MapTransform, PoseCacheTransform
 from tests.nav_worlds import CORRIDOR, build_trainer, coordinate_cache, env_factory, small_agent
 
 SMALL = [
@@ -50,8 +50,8 @@ def _live_and_cached(world, renderer, net, gwr, cache, **kw):
         ),
     )
     cached = TransformedEnv(
-        CachedNavigationEnv(cache, world, renderer=renderer, **kw),
-        MapTransform(gwr, "place_cells", "pc_node"),
+        NavigationEnv(world, renderer=renderer, pixels=False, **kw),
+        Compose(PoseCacheTransform(cache), MapTransform(gwr, "place_cells", "pc_node")),
     )
     return live, cached
 
@@ -62,6 +62,7 @@ def test_cache_equals_live_transforms_at_grid_poses(encoded_corridor) -> None:
     check_env_specs(_live_and_cached(world, renderer, net, gwr, cache, **kw)[1])
     live, cached = _live_and_cached(world, renderer, net, gwr, cache, **kw)
     a, b = live.reset(), cached.reset()
+    assert a.get("pixels", None) is not None and b.get("pixels", None) is None  # no rendering
     # E, N, W, S moves of one grid step keep both robots on grid poses (start (2, 2))
     moves = torch.tensor([[0, 2], [0, 0], [2, 0], [4, 6], [6, 4], [0, 2], [0, 2], [2, 6]])
     checked = 0

@@ -23,14 +23,14 @@ from navhrl.collectors.exploration import ExplorationSpec, collect_exploration
 from navhrl.config import AgentConfig, AgentRewardsConfig, LevelConfig
 from navhrl.envs import PanoramaRenderer, World
 from navhrl.envs.navigation_env import NavigationEnv
-from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.modules import GWR, HierarchicalSFA
 from navhrl.stages.cells_analysis import encode_frames
 from navhrl.stages.common import one_thread
 from navhrl.stages.navigate import env_factory, final_evaluation, make_trainer
 from navhrl.stages.navigate_analysis import node_mean_cells
 from navhrl.trainers.navigation import NavigationTrainer
-from navhrl.transforms import EncoderTransform, MapTransform
+from navhrl.transforms import EncoderTransform, MapTransform, PoseCacheTransform
 from tests.nav_worlds import CORRIDOR
 
 EPISODES = 400
@@ -232,11 +232,12 @@ def test_cache_follows_the_live_chain_off_the_grid(corridor_setup) -> None:
         Compose(EncoderTransform(net), MapTransform(gwr)),
     )
     cached = TransformedEnv(
-        CachedNavigationEnv(cache, world, renderer=renderer, **kw), MapTransform(gwr)
+        NavigationEnv(world, renderer=renderer, pixels=False, **kw),
+        Compose(PoseCacheTransform(cache), MapTransform(gwr)),
     )
     a = live.reset()
     cached.base_env.set_state(live.base_env.get_state())
-    b = cached.base_env.observe()
+    b = cached.transform(cached.base_env.observe())
     gen = torch.Generator().manual_seed(0)
     errors, nearest_errors, same_node, unchanged, n = [], [], 0, 0, 0
     scale = float(cache.cells[cache.free].std())
@@ -259,7 +260,7 @@ def test_cache_follows_the_live_chain_off_the_grid(corridor_setup) -> None:
         if bool(a["done"].any()):
             a = live.reset()
             cached.base_env.set_state(live.base_env.get_state())
-            b = cached.base_env.observe()
+            b = cached.transform(cached.base_env.observe())
     err, near_err = torch.cat(errors), torch.cat(nearest_errors)
     print(
         f"cell error / std: interpolated {float(err.median()):.3f}, nearest grid pose "

@@ -19,9 +19,11 @@ place_sequences: segment   # the place-cell network's SFA sequences: segment (ea
                            # smooth functions of position are the slowest: localization 7.4 ->
                            # 6.3 units, but the cells depend more on the heading and the low
                            # level does worse; docs/findings.md)
-place_model: sfa           # the place cells: sfa (this hierarchical SFA + ICA network) or pca (the
+place_model: sfa           # the place cells: sfa (this hierarchical SFA + ICA network), pca (the
                            # whitened top principal components of the same frames' pixels: the
-                           # baseline without slowness, Lange et al. 2024; never a default)
+                           # baseline without slowness, Lange et al. 2024) or ideal (Gaussian
+                           # fields of the true position: an upper bound, not perception);
+                           # pca and ideal are comparisons, never a default
 hd_pairs: all              # frame pairs the HD network's slowness compares: consecutive (Eq. 1)
                            # or all pairs of one forward run (graph-based SFA's "clustered" graph,
                            # Escalante-B. & Wiskott 2013). Within a run the heading is constant

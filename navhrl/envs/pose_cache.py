@@ -13,10 +13,10 @@ position, close to them in between, so that every move changes the observation. 
 that are not in free space take the values of the nearest free grid point (the robot never
 stands there; they only enter the interpolation next to walls).
 
-:class:`CachedNavigationEnv` is :class:`NavigationEnv` whose observations come from the cache:
-``place_cells``, ``pose``, ``at_target``, ``collided`` and no ``pixels``: a drop-in for
-``NavigationEnv -> EncoderTransform``. The map comes after it as in the live chain:
-``TransformedEnv(CachedNavigationEnv(...), MapTransform(pc_gwr))``.
+:class:`navhrl.transforms.PoseCacheTransform` looks the cells up at the env's ``pose``: the
+drop-in for the place-cell ``EncoderTransform`` in
+``TransformedEnv(NavigationEnv(..., pixels=False), Compose(PoseCacheTransform(cache),
+MapTransform(pc_gwr)))``.
 """
 
 from __future__ import annotations
@@ -26,18 +26,16 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict
 from torch import nn
-from torchrl.data import Binary, Composite, Unbounded
 from tqdm.auto import tqdm
 
 from navhrl.envs.motion import COMPASS_NAMES
-from navhrl.envs.navigation_env import NavigationEnv, compass_index
+from navhrl.envs.navigation_env import compass_index
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
 from navhrl.io import DamagedFileError, load_tensors, save_tensors
 
-__all__ = ["PoseCodeCache", "CachedNavigationEnv"]
+__all__ = ["PoseCodeCache"]
 
 N_HEADINGS = len(COMPASS_NAMES)
 
@@ -103,7 +101,8 @@ class PoseCodeCache:
         batch: int = 512,
         progress: bool = False,
     ) -> PoseCodeCache:
-        """Render and encode every free grid pose (the real network, no shortcut)."""
+        """Render and encode every free grid pose (the real network, no shortcut; cells that
+        read the pose, the ideal place cells, are computed at it)."""
         world = renderer.world
         grid, (nx, ny) = cls.grid_positions(world, spacing)
         flat = grid.reshape(-1, 2)
@@ -114,10 +113,12 @@ class PoseCodeCache:
         heading = torch.arange(N_HEADINGS).repeat(int(free.sum())) * (2 * math.pi / N_HEADINGS)
         parts = []
         for i in tqdm(range(0, len(pos), batch), desc="pose-grid cache", disable=not progress):
-            frames = renderer.render(
-                pos[i : i + batch].to(world.device), heading[i : i + batch].to(world.device)
-            )
-            parts.append(encoder(frames).float().cpu())
+            p, h = pos[i : i + batch].to(world.device), heading[i : i + batch].to(world.device)
+            if getattr(encoder, "input_key", "pixels") == "pose":  # the ideal place cells
+                x = torch.cat([p, h[:, None]], -1)
+            else:
+                x = renderer.render(p, h)
+            parts.append(encoder(x).float().cpu())
         free_cells = torch.cat(parts).reshape(-1, N_HEADINGS, parts[0].shape[-1])
         # grid points outside free space copy their nearest free grid point
         free_idx = free.nonzero()[:, 0]
@@ -172,45 +173,3 @@ class PoseCodeCache:
         if not torch.isfinite(cells).all():
             raise DamagedFileError(path, "holds NaN or infinite place cells", advice)
         return cls((ox, oy), spacing, cells, free)
-
-
-class CachedNavigationEnv(NavigationEnv):
-    """:class:`NavigationEnv` whose observations are looked up in a :class:`PoseCodeCache`
-    instead of rendered and encoded: ``place_cells``, ``pose``, ``at_target``, ``collided``.
-    Dynamics, rewards and termination are RatLabEnv's.
-
-    Args:
-        cache: the pose-grid cache of the trained place-cell network.
-        *args, **kwargs: passed to :class:`NavigationEnv` (``start_heading`` defaults to
-            ``"compass"``, which keeps the heading on the cache's 8 directions).
-    """
-
-    def __init__(self, cache: PoseCodeCache, *args, **kwargs) -> None:
-        self.cache = cache
-        super().__init__(*args, **kwargs)
-        self.cache = cache.to(self.device)
-
-    def _make_specs(self) -> None:
-        super()._make_specs()
-        bs, dev = self.batch_size, self.device
-        self.observation_spec = Composite(
-            place_cells=Unbounded(shape=(*bs, self.cache.n_cells), dtype=torch.float32, device=dev),
-            pose=Unbounded(shape=(*bs, 3), dtype=torch.float32, device=dev),
-            at_target=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            collided=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
-            shape=bs,
-            device=dev,
-        )
-
-    def _observation(self, collided: torch.Tensor, moved: torch.Tensor | None = None) -> TensorDict:
-        cells = self.cache.lookup(self._pos, self._heading)  # cheap for every robot
-        pose = torch.cat([self._pos, self._heading[:, None]], -1)
-        at_target = (self._pos - self.target).norm(dim=-1, keepdim=True) <= self.target_radius
-        return TensorDict(
-            place_cells=cells,
-            pose=pose,
-            at_target=at_target,
-            collided=collided[:, None],
-            batch_size=self.batch_size,
-            device=self.device,
-        )

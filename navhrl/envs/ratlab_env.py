@@ -1,7 +1,8 @@
 """``RatLabEnv``: the navigation task of Section 5.4.1 as a batched TorchRL environment.
 
-Observations: ``pixels`` (the 40 x 320 RGB panorama, uint8, see :mod:`navhrl.envs.renderer`),
-``pose`` (true x, y, heading — for analysis, never for the agent), ``at_target`` and
+Observations: ``pixels`` (the 40 x 320 RGB panorama, uint8, see :mod:`navhrl.envs.renderer`; left
+out with ``pixels=False``, for a chain whose cells come from the pose-grid cache), ``pose`` (true
+x, y, heading — for analysis and the pose-grid cache, never for the agent), ``at_target`` and
 ``collided``. Actions: the 8 compass moves of Figure 3a (:data:`COMPASS_NAMES`), each turning the
 robot to that direction and moving it ``step_size`` (0.2). Rewards: ``goal_reward`` (+2) inside
 ``target_radius`` of the target and ``collision_reward`` (-1) on a collision, both terminating;
@@ -42,6 +43,10 @@ class RatLabEnv(EnvBase):
         target_radius: reaching the target means coming within this distance of it.
         goal_reward, collision_reward: extrinsic rewards (Section 5.4.1: +2, -1).
         camera: keyword arguments of :class:`PanoramaRenderer` (``camera_height``, ``width``, ...).
+        renderer: a :class:`PanoramaRenderer` to share (instead of building one from ``camera``).
+        pixels: render the panorama into every observation; ``False``: observations carry only
+            ``pose``, ``at_target`` and ``collided`` (for
+            :class:`navhrl.transforms.PoseCacheTransform`, which looks the cells up instead).
     """
 
     def __init__(
@@ -59,6 +64,7 @@ class RatLabEnv(EnvBase):
         collision_reward: float = -1.0,
         camera: dict | None = None,
         renderer: PanoramaRenderer | None = None,
+        pixels: bool = True,
     ) -> None:
         bs = [batch_size] if isinstance(batch_size, int) else list(batch_size)
         if len(bs) != 1 or bs[0] < 1:
@@ -79,6 +85,7 @@ class RatLabEnv(EnvBase):
             world = world.to(self.device)
         self.world = world
         self.renderer = renderer or PanoramaRenderer(world, **(camera or {}))
+        self.pixels = bool(pixels)
         self.step_size, self.body_radius = float(step_size), float(body_radius)
         self.max_steps, self.start_mode = int(max_steps), start_mode
         self.target_radius = float(target_radius)
@@ -96,10 +103,11 @@ class RatLabEnv(EnvBase):
     def _make_specs(self) -> None:
         bs, dev = self.batch_size, self.device
         r = self.renderer
+        image = Bounded(
+            low=0, high=255, shape=(*bs, r.height, r.width, 3), dtype=torch.uint8, device=dev
+        )
         self.observation_spec = Composite(
-            pixels=Bounded(
-                low=0, high=255, shape=(*bs, r.height, r.width, 3), dtype=torch.uint8, device=dev
-            ),
+            **({"pixels": image} if self.pixels else {}),
             pose=Unbounded(shape=(*bs, 3), dtype=torch.float32, device=dev),
             at_target=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
             collided=Binary(n=1, shape=(*bs, 1), dtype=torch.bool, device=dev),
@@ -132,6 +140,20 @@ class RatLabEnv(EnvBase):
     def _observation(self, collided: torch.Tensor, moved: torch.Tensor | None = None) -> TensorDict:
         """The observation of the current poses; with ``moved`` (a partial step) only those
         robots' panoramas are rendered (the others are zeros: nobody reads them)."""
+        pose = torch.cat([self._pos, self._heading[:, None]], -1)
+        at_target = (self._pos - self.target).norm(dim=-1, keepdim=True) <= self.target_radius
+        obs = TensorDict(
+            pose=pose,
+            at_target=at_target,
+            collided=collided[:, None],
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+        if self.pixels:
+            obs["pixels"] = self._render(moved)
+        return obs
+
+    def _render(self, moved: torch.Tensor | None) -> torch.Tensor:
         if moved is None:
             pixels = self.renderer.render(self._pos, self._heading)
         else:
@@ -141,16 +163,7 @@ class RatLabEnv(EnvBase):
             )
             if bool(moved.any()):
                 pixels[moved] = r.render(self._pos[moved], self._heading[moved])
-        pose = torch.cat([self._pos, self._heading[:, None]], -1)
-        at_target = (self._pos - self.target).norm(dim=-1, keepdim=True) <= self.target_radius
-        return TensorDict(
-            pixels=pixels,
-            pose=pose,
-            at_target=at_target,
-            collided=collided[:, None],
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        return pixels
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)

@@ -1,8 +1,10 @@
-"""Reusable numerical modules: SFA, ICA, GWR, pixel PCA (usable outside the pipeline)."""
+"""Reusable numerical modules: SFA, ICA, GWR, pixel PCA, ideal place cells (usable outside the
+pipeline)."""
 
 from navhrl.modules.gwr import GWR
 from navhrl.modules.hierarchical_sfa import RATLAB_LAYERS, HierarchicalSFA, LayerSpec
 from navhrl.modules.ica import ICA, amari_index
+from navhrl.modules.ideal_place_cells import IdealPlaceCells
 from navhrl.modules.pixel_pca import PixelPCA
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.modules.quadratic import QuadraticExpansion
@@ -16,6 +18,7 @@ __all__ = [
     "FlatDQN",
     "Standardize",
     "ICA",
+    "IdealPlaceCells",
     "PixelPCA",
     "RATLAB_LAYERS",
     "SFA",

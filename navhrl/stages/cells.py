@@ -16,7 +16,7 @@ from torch import nn
 
 from navhrl.checkpoints import load_module, save_module
 from navhrl.io import cache_lock, write_json
-from navhrl.modules import HierarchicalSFA, PixelPCA
+from navhrl.modules import HierarchicalSFA, IdealPlaceCells, PixelPCA
 from navhrl.modules.sfa import PAIRS
 from navhrl.stages.cells_analysis import entropies, knn_decoding_error, pose_grid, probe, separation
 from navhrl.stages.cells_figures import figure5, figure6
@@ -150,7 +150,10 @@ def _trained_encoders(
                 f"dataset has none (set explore.{split_name}_frames > 0)"
             )
         dim = int(cfg.encoder[dim_key])
-        if name == "place_cells" and cfg.encoder.place_model == "pca":
+        ideal = name == "place_cells" and cfg.encoder.place_model == "ideal"
+        if ideal:
+            net = IdealPlaceCells(dim)
+        elif name == "place_cells" and cfg.encoder.place_model == "pca":
             net = PixelPCA(dim, image_shape, seed=int(cfg.encoder.seed))
         else:
             net = make_encoder(cfg.encoder, dim, image_shape, slowness_pairs(cfg, name))
@@ -162,6 +165,12 @@ def _trained_encoders(
         if loaded is not None:
             nets[name] = loaded
             log.info("loaded %s from %s", name, path)
+            continue
+        if ideal:  # no frames: the fields are spread over the free space
+            world = make_renderer(cfg).world
+            nets[name] = net.place(world, seed=int(cfg.encoder.seed))
+            save_module(nets[name], path, {**meta, "frames": 0, "train_seconds": 0.0})
+            log.info("placed %d ideal place cells (an upper bound) -> %s", dim, path)
             continue
         seqs = _sequences(splits[split_name], sequence_key(cfg, name))
         n_frames = sum(s.shape[0] for s in seqs)

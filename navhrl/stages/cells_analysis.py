@@ -62,9 +62,22 @@ def pose_grid(world: World, spacing: float, n_headings: int, clearance: float) -
     )
 
 
+def reads_pose(net: nn.Module) -> bool:
+    """Whether ``net`` computes its cells from poses (``input_key = "pose"``: the ideal place
+    cells, :class:`navhrl.modules.IdealPlaceCells`) rather than from images."""
+    return getattr(net, "input_key", "pixels") == "pose"
+
+
 @torch.no_grad()
-def encode_frames(net: nn.Module, frames: torch.Tensor, batch: int = 512) -> torch.Tensor:
-    """Run ``net`` over ``frames [N, H, W, C]`` in batches (CPU tensors in, CPU tensors out)."""
+def encode_frames(
+    net: nn.Module, frames: torch.Tensor, batch: int = 512, pose: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Run ``net`` over ``frames [N, H, W, C]`` in batches (CPU tensors in, CPU tensors out);
+    a network that reads poses (:func:`reads_pose`) runs on the frames' ``pose [N, 3]``."""
+    if reads_pose(net):
+        if pose is None:
+            raise ValueError(f"{type(net).__name__} reads poses: pass the frames' pose")
+        frames = pose
     dev = next(iter(net.buffers())).device
     outs = [net(frames[i : i + batch].to(dev)).cpu() for i in range(0, len(frames), batch)]
     return torch.cat(outs)
@@ -84,9 +97,11 @@ def probe(
     heading = grid.headings.repeat(n_pos)
     out: dict[str, list[torch.Tensor]] = {name: [] for name in nets}
     for i in tqdm(range(0, len(pos), batch), desc="probing cells", disable=not progress):
-        frames = renderer.render(pos[i : i + batch], heading[i : i + batch])
+        p, h = pos[i : i + batch], heading[i : i + batch]
+        frames = renderer.render(p, h)
         for name, net in nets.items():
-            out[name].append(net(frames).cpu())
+            x = torch.cat([p, h[:, None]], -1).to(frames.device) if reads_pose(net) else frames
+            out[name].append(net(x).cpu())
     return {name: torch.cat(v).reshape(n_pos, n_dir, -1) for name, v in out.items()}
 
 
@@ -95,7 +110,9 @@ def _normalised(mean_activity: torch.Tensor) -> torch.Tensor:
     shifted = mean_activity - mean_activity.amin(0, keepdim=True)
     total = shifted.sum(0, keepdim=True)
     uniform = torch.full_like(shifted, 1.0 / shifted.shape[0])
-    return torch.where(total > 0, shifted / total.clamp(min=1e-30), uniform)
+    # a profile flat up to float rounding (a cell blind to that variable) is uniform
+    flat = shifted.amax(0, keepdim=True) <= 1e-6 * mean_activity.abs().amax(0, keepdim=True)
+    return torch.where((total > 0) & ~flat, shifted / total.clamp(min=1e-30), uniform)
 
 
 def entropies(activity: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

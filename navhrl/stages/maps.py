@@ -17,7 +17,7 @@ from navhrl.io import cache_lock, load_tensors, save_tensors, write_json
 from navhrl.modules import TopologicalMap
 from navhrl.modules.topological_map import consecutive_changes, turn_vs_run_directions
 from navhrl.stages.cells import trained_encoders
-from navhrl.stages.cells_analysis import encode_frames, pose_grid, probe
+from navhrl.stages.cells_analysis import encode_frames, pose_grid, probe, reads_pose
 from navhrl.stages.common import (
     HD_ONLY,
     cache_key,
@@ -76,7 +76,8 @@ def _map_data(cfg: DictConfig, nets: dict, folder: Path) -> dict[str, torch.Tens
     step = int(cfg.map.subsample)
     pixels, pose = _frames(splits, ("turning", "forward"), step)
     if "pc_cells" not in data:
-        data |= {"pc_cells": encode_frames(nets["place_cells"], pixels), "pc_pose": pose}
+        cells = encode_frames(nets["place_cells"], pixels, pose=pose)
+        data |= {"pc_cells": cells, "pc_pose": pose}
     if "hd_cells" not in data:
         if cfg.map.hd_frames == "all":
             hd_cells, hd_pose = encode_frames(nets["hd_cells"], pixels), pose.clone()
@@ -268,7 +269,8 @@ def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     start = torch.tensor(world.layout.start, dtype=torch.float32)
     pose = (float(start[0]), float(start[1]), math.radians(45.0))
     view = renderer.render(start[None], torch.tensor([pose[2]]))
-    cells_now = nets["place_cells"](view)[0], nets["hd_cells"](view)[0]
+    pc_input = torch.tensor([pose]) if reads_pose(nets["place_cells"]) else view
+    cells_now = nets["place_cells"](pc_input)[0], nets["hd_cells"](view)[0]
     train_pos = data["pc_pose"][:, :2]
     fig = figure7(
         pc, hd, world, regions["centroid"], train_pos, train_nodes, preferred, *cells_now, pose

@@ -32,9 +32,10 @@ from torchrl.envs import Compose, EnvBase, TransformedEnv
 from navhrl.checkpoints import refuse_fresh_start
 from navhrl.config import AgentConfig
 from navhrl.envs.navigation_env import NavigationEnv
-from navhrl.envs.pose_cache import CachedNavigationEnv, PoseCodeCache
+from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.stages.cells import trained_encoders
+from navhrl.stages.cells_analysis import reads_pose
 from navhrl.stages.common import HD_ONLY, cache_key, load_or_rebuild, make_renderer
 from navhrl.stages.maps import maps_folder, trained_maps
 from navhrl.stages.maps_analysis import node_regions
@@ -48,7 +49,7 @@ from navhrl.stages.navigate_analysis import (
 from navhrl.stages.navigate_figures import figure9, figure10
 from navhrl.tracking import log_figures, log_metrics, log_summary
 from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
-from navhrl.transforms import EncoderTransform, MapTransform
+from navhrl.transforms import EncoderTransform, MapTransform, PoseCacheTransform
 from navhrl.viz import save_figure
 
 __all__ = [
@@ -130,7 +131,7 @@ ENV_KEYS = (
 
 def navigation_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
     """The task's dynamics, rewards and termination from ``cfg.env`` (keyword arguments of
-    :class:`NavigationEnv` / :class:`CachedNavigationEnv`)."""
+    :class:`NavigationEnv`)."""
     return {k: cfg.env[k] for k in ENV_KEYS}
 
 
@@ -183,7 +184,8 @@ def env_factory(
     """``make_env(batch, start_mode, seed)`` of the navigation chain: ``NavigationEnv`` ->
     ``EncoderTransform(place-cell network)`` -> ``MapTransform(PC-GWR)`` (live: every step
     rendered and encoded), or with a :class:`PoseCodeCache` in the network's place
-    ``CachedNavigationEnv`` -> ``MapTransform(PC-GWR)`` (the same map on interpolated cells)."""
+    ``NavigationEnv(pixels=False)`` -> ``PoseCacheTransform(cache)`` -> ``MapTransform(PC-GWR)``
+    (the same chain and map on the network's cells interpolated from the pose grid)."""
     env_kw = navigation_env_kwargs(cfg)
     world = renderer.world
 
@@ -197,10 +199,15 @@ def env_factory(
             **env_kw,
         }
         to_node = MapTransform(gwr, "place_cells", "pc_node")
-        if isinstance(place_cells, PoseCodeCache):
-            return TransformedEnv(CachedNavigationEnv(place_cells, world, **common), to_node)
-        encode = EncoderTransform(place_cells, "pixels", "place_cells")
-        return TransformedEnv(NavigationEnv(world, **common), Compose(encode, to_node))
+        cached = isinstance(place_cells, PoseCodeCache)
+        if cached:
+            encode = PoseCacheTransform(place_cells, "pose", "place_cells")
+        elif reads_pose(place_cells):  # the ideal place cells (an upper bound): from the pose
+            encode = EncoderTransform(place_cells, "pose", "place_cells", input_dims=1)
+        else:
+            encode = EncoderTransform(place_cells, "pixels", "place_cells")
+        env = NavigationEnv(world, pixels=not (cached or reads_pose(place_cells)), **common)
+        return TransformedEnv(env, Compose(encode, to_node))
 
     return make_env
 

@@ -50,60 +50,33 @@ from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 from navhrl.state_io import load_tree, save_tree
-from navhrl.trainers.action_repeat import ActionRepeat, hindsight_reward
+from navhrl.trainers.action_repeat import ActionRepeat
 from navhrl.trainers.best_policy import BestPolicy
+from navhrl.trainers.evaluation import (
+    EpisodeTally,
+    count_options,
+    new_option_counts,
+    option_statistics,
+    success_ratio,
+)
+from navhrl.trainers.hindsight import RecentSteps, relabel_decisions
 from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.no_reverse import LastMoves, allowed_after
 from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
+from navhrl.trainers.subgoals import SubgoalRules
+from navhrl.trainers.trainer_state import OBS_KEYS, load_trainer_state, trainer_state
 
-__all__ = ["NavigationTrainer", "distinct_starts", "latest_checkpoint"]
+__all__ = ["NavigationTrainer", "latest_checkpoint"]
 
 log = logging.getLogger(__name__)
 
 #: ``make_env(batch_size, start_mode, seed) -> env`` whose observations carry ``place_cells``,
 #: ``pc_node``, ``collided`` and ``pose`` (a ``TransformedEnv`` of :class:`NavigationEnv` with
-#: the encoder and map transforms, or of :class:`CachedNavigationEnv` with the map transform).
+#: the encoder and map transforms, or with the pose-grid cache in the encoder's place).
 EnvFactory = Callable[[int, str, int], EnvBase]
 
-#: what the agent reads of an observation: the place cells, their node, the collision flag
-_AGENT_KEYS = ("place_cells", "pc_node", "collided")
-#: carried along for the records only (Figure 10's trajectory): never read by the agent
-_RECORD_KEYS = ("pose",)
-_OBS_KEYS = _AGENT_KEYS + _RECORD_KEYS
 #: the per-robot entries of a step's ``info`` that the option statistics read
 _PER_ROBOT = ("option_end", "goal", "start", "reached")
-
-
-def _base_env(env: EnvBase) -> EnvBase:
-    return getattr(env, "base_env", env)
-
-
-def _ratio(a: int, b: int) -> float:
-    return a / b if b else float("nan")
-
-
-def _option_statistics(prefix: str, counts: dict[str, int]) -> dict[str, float]:
-    """Option statistics (HRL; NaN when none ended): the number of options that ended, the
-    fraction that reached their subgoal, overall and among "moves" (subgoal != the option's
-    start node)."""
-    return {
-        f"{prefix}_options": counts["ended"],
-        f"{prefix}_option_success": _ratio(counts["reached"], counts["ended"]),
-        f"{prefix}_move_share": _ratio(counts["moves"], counts["ended"]),
-        f"{prefix}_move_success": _ratio(counts["moves_reached"], counts["moves"]),
-    }
-
-
-def distinct_starts(starts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """For start poses ``[n, d]``: each robot's representative (the first robot with the same
-    pose) and how many robots each represents (0 for the others)."""
-    n = starts.shape[0]
-    _, inverse = torch.unique(starts, dim=0, return_inverse=True)
-    index = torch.arange(n, device=starts.device)
-    first = torch.full((n,), n, dtype=torch.long, device=starts.device)
-    first = first.scatter_reduce(0, inverse, index, reduce="amin")
-    source = first[inverse]
-    return source, torch.bincount(source, minlength=n)
 
 
 def latest_checkpoint(folder: str | Path) -> Path | None:
@@ -161,18 +134,6 @@ def _learner(
     )
 
 
-def _load_part(part, state: dict[str, Any], key: str, what: str, setting: str) -> None:
-    """Load ``part`` (per-robot state, ``None``: not used) from ``state[key]``."""
-    if part is None:
-        return
-    if state.get(key) is None:
-        raise ValueError(
-            f"the checkpoint has no {what} but agent.{setting}: use another run folder or "
-            "agent.resume=false"
-        )
-    part.load_state_dict(state[key])
-
-
 class NavigationTrainer:
     """Train and evaluate a navigation agent (hierarchical or flat) on place-cell states.
 
@@ -193,70 +154,8 @@ class NavigationTrainer:
         progress: show a tqdm progress bar.
         subgoal_edges: ``[E, 2]`` edges of the PC-GWR (with ``cfg.neighbour_subgoals``).
 
-    The agent's rules are ``cfg``'s fields (one source: the ``agent`` config):
-
-        mask_current_node: H_DQN never picks the node the robot is in (greedy, random and in
-            the Double-DQN target's ``argmax``). Otherwise that choice is a one-step option with
-            ``R = 0`` ("stay"), an absorbing choice of value 0 that a greedy H_DQN whose other
-            values are still negative (the target not yet found) repeats for the whole
-            episode; Figure 10 too generates a new subgoal on every node change.
-        timeout_ends_episode: an option that times out without reaching its subgoal is a
-            failure (Section 5.4.1: "the episode terminates without a positive reward. This
-            encourages the high-level policy to always select the nearby subgoals"): terminal for
-            H_DQN's transition, and outside phase 1 it ends the episode (the robot restarts;
-            in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
-            is not a state of the option). False: only the option ends.
-        hindsight: relabel up to this many of each robot's latest low-level steps with the node
-            it has just entered (with a known :attr:`target_node`: the target's node when it
-            reached the target, not when it entered that node) as their subgoal (reached on the
-            entering step, +0.2 and terminal; -0.01 before), stored in D_L next to the real
-            transitions without extra updates (more positive examples for L_DQN; after
-            Andrychowicz et al.'s hindsight experience replay). Not in the paper; 0: off.
-        target_subgoal: learn the target's PC-GWR node from experience (:attr:`target_node`: the
-            node most often current when a training episode reached the target; unknown until
-            one did). The target is a point (within ``target_radius``) inside that node's region,
-            so entering the node does not reach it: once the node is known, an option whose
-            subgoal is the target's node ends at the target instead (L_DQN gets the subgoal
-            reward there), and H_DQN may pick that node while the robot is in it (the
-            current-node mask exempts it). False: every subgoal is reached by
-            entering its node.
-        target_entry: with ``target_subgoal``, an option towards the target's node that starts
-            *outside* it ends on entering it, like any other; only one that starts inside it
-            (H_DQN picks the node it is in) ends at the target. Otherwise (False)
-            every option towards that node ends at the target, so from a neighbouring node one
-            option has to cover the whole way to the target point. Needs ``hindsight`` <= 1.
-        neighbour_subgoals: H_DQN may pick only the map neighbours of the robot's node along
-            ``subgoal_edges`` (and the target's node from itself, once known): the topological
-            map says which subgoals one option can reach. Not in the paper (its H_DQN learns
-            that from failed options); needs ``mask_current_node``.
-        no_return: H_DQN never picks the node the robot was in before it entered its current
-            node (unless no other subgoal is allowed): no two-node ping-pong across a region
-            border, where each option takes one step. Not in the paper; needs
-            ``mask_current_node``.
-        no_reverse: the low level (and the flat baseline) never chooses the exact reverse of
-            the robot's last move, greedy, random and in the Double-DQN target's ``argmax``
-            (:mod:`navhrl.trainers.no_reverse`): no two-step loops at region borders. Not in the
-            paper.
-        action_repeat: the low level (and the flat baseline) repeats each chosen compass move
-            for up to this many steps, stopping early when the PC-GWR node changes or L_DQN's
-            episode, the option or the episode ends; one decision is one transition discounted
-            by ``gamma^n`` (:mod:`navhrl.trainers.action_repeat`; frame-skip, Mnih et al.
-            2015). Not in the paper; 1: a decision every step. Hindsight then
-            relabels the last decision only (``hindsight`` must be 0 or 1).
-        smdp: discount the high level's bootstrap by ``gamma^M`` (M = the option's steps, the
-            semi-MDP form of Eq. 4), else by ``gamma`` once per option
-            (Eq. 6 as printed; see :mod:`navhrl.trainers.options` for why it matters here).
-        discount_unit: with ``action_repeat > 1``, ``"step"`` discounts by ``gamma``
-            per env step; ``"decision"`` by ``gamma`` per L_DQN decision (a repeated move's
-            rewards are summed, as in Mnih et al. 2015's frame-skip), and ``M`` in ``gamma^M``
-            counts decisions. Not in the paper (which has no action repeat).
-        option_unit: with ``action_repeat > 1``, an option times out after ``option_steps`` env
-            steps (``"step"``) or L_DQN decisions (``"decision"``).
-        node_change_per: the extrinsic ``-0.05`` of a "high-level state change" (Sec. 5.4.1) on
-            every step whose PC-GWR node differs from the previous step's (``"step"``),
-            or once per option, on its last step, when its end node differs from its start node
-            (``"option"``: the high level's state as the high level sees it, at its decisions;
-            not the jitter of the best-matching node at region borders). HRL only.
+    The agent's rules (``mask_current_node``, ``hindsight``, ``action_repeat``, ...) are
+    ``cfg``'s fields, documented once, in :class:`navhrl.config.AgentConfig`.
     """
 
     def __init__(
@@ -275,84 +174,22 @@ class NavigationTrainer:
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
         self.cfg, self.device, self.progress = cfg, torch.device(device), progress
         self.hierarchical = cfg.kind == "hrl"
-        self.smdp = bool(cfg.smdp)
-        self.mask_current_node = bool(cfg.mask_current_node) and self.hierarchical
-        self.timeout_ends_episode = bool(cfg.timeout_ends_episode)
-        self.hindsight = int(cfg.hindsight) if self.hierarchical else 0
-        self.target_subgoal = bool(cfg.target_subgoal) and self.hierarchical
-        self.target_entry = bool(cfg.target_entry) and self.target_subgoal
-        if self.target_entry and self.hindsight > 1:
-            raise ValueError(f"target_entry works with hindsight 0 or 1, got {self.hindsight}")
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
-        #: how often each node was current when a training episode reached the target
-        self.goal_visits = torch.zeros(self.n_nodes, dtype=torch.long)
-        use_edges = cfg.neighbour_subgoals and self.hierarchical
-        if use_edges and subgoal_edges is None:
-            raise ValueError("agent.neighbour_subgoals needs the map's edges (subgoal_edges)")
-        self.neighbours = self._neighbours(subgoal_edges) if use_edges else None
-        self.no_return = bool(cfg.no_return) and self.hierarchical
-        if self.no_return and not self.mask_current_node:
-            raise ValueError(
-                "no_return restricts H_DQN's choice by its mask: set mask_current_node"
-            )
-        if cfg.node_change_per not in ("step", "option"):
-            raise ValueError(
-                f"node_change_per must be 'step' or 'option', got {cfg.node_change_per!r}"
-            )
-        self.change_per_option = cfg.node_change_per == "option" and self.hierarchical
-        self.rewards = Rewards(
-            **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
-        )
-        torch.manual_seed(cfg.seed)  # network initialisation
-        if self.hierarchical:
-            high_net = H_DQN(self.n_cells, self.n_nodes, cfg.high.hidden)
-            low_net = L_DQN(self.n_cells, self.n_nodes, self.n_actions, cfg.low.hidden)
-        else:
-            high_net, low_net = None, FlatDQN(self.n_cells, self.n_actions, cfg.low.hidden)
-        if cfg.normalize_inputs and cell_stats is not None:
-            for net in (high_net, low_net):
-                if net is not None:
-                    net.norm.set(*cell_stats, clip=cfg.input_clip)
-        low_keys = ["place_cells", "subgoal"] if self.hierarchical else ["place_cells"]
-        noise = _input_noise(cfg, cell_stats)
-        self.no_reverse = bool(cfg.no_reverse)
-        self.low = _learner(
-            cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed,
-            "action_mask" if self.no_reverse else None, noise,
-        )  # fmt: skip
-        self.high = (
-            _learner(
-                cfg.high,
-                high_net,
-                ["place_cells"],
-                self.n_nodes,
-                cfg,
-                self.device,
-                cfg.seed + 1,
-                "action_mask" if self.mask_current_node else None,
-                noise,
-            )
-            if self.hierarchical
-            else None
-        )
-        self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
-        self.env = make_env(cfg.envs, "random", cfg.seed)
-        self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
-        if cfg.validation_episodes < 0:
-            raise ValueError(f"validation_episodes must be >= 0, got {cfg.validation_episodes}")
-        self.validation_env = (
-            make_env(cfg.validation_episodes, "random", self.validation_seed)
-            if cfg.validation_episodes
-            else None
-        )
-        #: the best greedy policy on the validation starts (:mod:`navhrl.trainers.best_policy`)
-        self.best = BestPolicy()
+        self._set_rules(cfg, subgoal_edges)
         self._set_repeats(int(cfg.action_repeat), cfg.discount_unit, cfg.option_unit)
+        self._build_learners(cfg, cell_stats)
+        self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
+        self._build_envs(cfg, make_env)
         self.tracker = OptionTracker(
             cfg.envs, self.n_cells, cfg.gamma, self.device, self.smdp, self.per_decision
         )
         self.repeat = self._action_repeat(cfg.envs)
         self.moves = self._last_moves(cfg.envs)
+        self.recent = (
+            RecentSteps(cfg.envs, self.hindsight, self.n_cells, self.device)
+            if self.hindsight
+            else None
+        )
         self.episodes = 0  # finished training episodes
         self.env_steps = 0
         self.history: list[dict[str, Any]] = []
@@ -369,20 +206,89 @@ class NavigationTrainer:
         self.train_returns: list[float] = []
         self.timings = {"act_env": 0.0, "learn": 0.0, "eval": 0.0, "checkpoint": 0.0}
         self._global_rng_seeded = False
-        # training options since the last evaluation: ended, ended by reaching the subgoal,
-        # ended by reaching a subgoal other than the start node (a real move)
-        self._options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
+        self._options = new_option_counts()  # training options since the last evaluation
         # training episodes since the last evaluation: ended, ended at the target
         self._episodes_ended = {"ended": 0, "at_target": 0}
-        if self.hindsight:  # the latest steps of each robot, newest first
-            b, k = cfg.envs, self.hindsight
-            self._recent = {
-                "cells": torch.zeros(b, k, self.n_cells, device=self.device),
-                "action": torch.zeros(b, k, dtype=torch.long, device=self.device),
-                "next_cells": torch.zeros(b, k, self.n_cells, device=self.device),
-                "next_node": torch.zeros(b, k, dtype=torch.long, device=self.device),
-                "valid": torch.zeros(b, k, dtype=torch.bool, device=self.device),
-            }
+
+    def _set_rules(self, cfg: AgentConfig, subgoal_edges: torch.Tensor | None) -> None:
+        """Check and keep the agent's option and subgoal rules (the class docstring)."""
+        hrl = self.hierarchical
+        self.smdp = bool(cfg.smdp)
+        self.mask_current_node = bool(cfg.mask_current_node) and hrl
+        self.timeout_ends_episode = bool(cfg.timeout_ends_episode)
+        self.hindsight = int(cfg.hindsight) if hrl else 0
+        target_subgoal = bool(cfg.target_subgoal) and hrl
+        if target_subgoal and cfg.target_entry and self.hindsight > 1:
+            raise ValueError(f"target_entry works with hindsight 0 or 1, got {self.hindsight}")
+        use_edges = cfg.neighbour_subgoals and hrl
+        if use_edges and subgoal_edges is None:
+            raise ValueError("agent.neighbour_subgoals needs the map's edges (subgoal_edges)")
+        if use_edges and not self.mask_current_node:
+            raise ValueError(
+                "subgoal_edges restricts H_DQN's choice by its mask: set mask_current_node=True"
+            )
+        no_return = bool(cfg.no_return) and hrl
+        if no_return and not self.mask_current_node:
+            raise ValueError(
+                "no_return restricts H_DQN's choice by its mask: set mask_current_node"
+            )
+        self.subgoal_rules = SubgoalRules(
+            self.n_nodes, self.device, subgoal_edges if use_edges else None, no_return,
+            target_subgoal, bool(cfg.target_entry),
+        )  # fmt: skip
+        if cfg.node_change_per not in ("step", "option"):
+            raise ValueError(
+                f"node_change_per must be 'step' or 'option', got {cfg.node_change_per!r}"
+            )
+        self.change_per_option = cfg.node_change_per == "option" and hrl
+        self.no_reverse = bool(cfg.no_reverse)
+        self.rewards = Rewards(
+            **{k: getattr(cfg.rewards, k) for k in ("node_change", "subgoal", "collision", "step")}
+        )
+
+    def _build_learners(
+        self, cfg: AgentConfig, cell_stats: tuple[torch.Tensor, torch.Tensor] | None
+    ) -> None:
+        """The Q-networks (seeded by ``cfg.seed``, inputs standardised by ``cell_stats``) and
+        their Double-DQN learners."""
+        torch.manual_seed(cfg.seed)  # network initialisation
+        if self.hierarchical:
+            high_net = H_DQN(self.n_cells, self.n_nodes, cfg.high.hidden)
+            low_net = L_DQN(self.n_cells, self.n_nodes, self.n_actions, cfg.low.hidden)
+        else:
+            high_net, low_net = None, FlatDQN(self.n_cells, self.n_actions, cfg.low.hidden)
+        if cfg.normalize_inputs and cell_stats is not None:
+            for net in (high_net, low_net):
+                if net is not None:
+                    net.norm.set(*cell_stats, clip=cfg.input_clip)
+        low_keys = ["place_cells", "subgoal"] if self.hierarchical else ["place_cells"]
+        noise = _input_noise(cfg, cell_stats)
+        low_mask = "action_mask" if self.no_reverse else None
+        self.low = _learner(
+            cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed, low_mask, noise
+        )
+        self.high = None
+        if self.hierarchical:
+            high_mask = "action_mask" if self.mask_current_node else None
+            self.high = _learner(
+                cfg.high, high_net, ["place_cells"], self.n_nodes, cfg, self.device,
+                cfg.seed + 1, high_mask, noise,
+            )  # fmt: skip
+
+    def _build_envs(self, cfg: AgentConfig, make_env: EnvFactory) -> None:
+        """The training env (random starts), the fixed-start evaluation env and the validation
+        env (fixed random starts of their own seed; the best policy on them is kept)."""
+        self.env = make_env(cfg.envs, "random", cfg.seed)
+        self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
+        if cfg.validation_episodes < 0:
+            raise ValueError(f"validation_episodes must be >= 0, got {cfg.validation_episodes}")
+        self.validation_env = (
+            make_env(cfg.validation_episodes, "random", self.validation_seed)
+            if cfg.validation_episodes
+            else None
+        )
+        #: the best greedy policy on the validation starts (:mod:`navhrl.trainers.best_policy`)
+        self.best = BestPolicy()
 
     def _set_repeats(self, action_repeat: int, discount_unit: str, option_unit: str) -> None:
         """Check and keep the action repeat, the discount unit and the unit of the option's
@@ -442,10 +348,21 @@ class NavigationTrainer:
     def target_node(self) -> int | None:
         """The target's PC-GWR node as learned (``target_subgoal``): the node most often current
         when a training episode reached the target; ``None`` before the first or without
-        ``target_subgoal``."""
-        if not self.target_subgoal or int(self.goal_visits.sum()) == 0:
-            return None
-        return int(self.goal_visits.argmax())
+        ``target_subgoal`` (:attr:`SubgoalRules.target_node`)."""
+        return self.subgoal_rules.target_node
+
+    @property
+    def goal_visits(self) -> torch.Tensor:
+        """How often each node was current when a training episode reached the target."""
+        return self.subgoal_rules.goal_visits
+
+    @goal_visits.setter
+    def goal_visits(self, visits: torch.Tensor) -> None:
+        self.subgoal_rules.goal_visits = visits
+
+    @property
+    def target_subgoal(self) -> bool:
+        return self.subgoal_rules.target_subgoal
 
     def _high_obs(
         self, cells: torch.Tensor, node: torch.Tensor, last: torch.Tensor | None = None
@@ -453,7 +370,7 @@ class NavigationTrainer:
         """H_DQN's input: place cells (and the mask of allowed subgoals: not the node)."""
         td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
         if self.mask_current_node:
-            td["action_mask"] = self._subgoal_mask(node, last)
+            td["action_mask"] = self.subgoal_rules.mask(node, last)
         return td
 
     @staticmethod
@@ -467,73 +384,6 @@ class NavigationTrainer:
         if moves is not None:
             td["action_mask"] = moves.allowed()
         return td
-
-    def _neighbours(self, edges: torch.Tensor | None) -> torch.Tensor | None:
-        """``[n_nodes, n_nodes]`` adjacency of the map's ``edges`` (``None`` for none given)."""
-        if edges is None:
-            return None
-        if not self.mask_current_node:
-            raise ValueError(
-                "subgoal_edges restricts H_DQN's choice by its mask: set mask_current_node=True"
-            )
-        edges = torch.as_tensor(edges, dtype=torch.long)
-        if edges.ndim != 2 or edges.shape[1] != 2 or len(edges) == 0:
-            raise ValueError(f"subgoal_edges must be [E >= 1, 2], got {tuple(edges.shape)}")
-        if edges.min() < 0 or edges.max() >= self.n_nodes:
-            raise ValueError(
-                f"subgoal_edges name nodes outside [0, {self.n_nodes - 1}]: "
-                f"[{int(edges.min())}, {int(edges.max())}]"
-            )
-        adj = torch.zeros(self.n_nodes, self.n_nodes, dtype=torch.bool)
-        adj[edges[:, 0], edges[:, 1]] = True
-        adj[edges[:, 1], edges[:, 0]] = True
-        adj.fill_diagonal_(False)
-        lonely = (~adj.any(1)).nonzero()[:, 0].tolist()
-        if lonely:
-            raise ValueError(f"subgoal_edges leave nodes {lonely} without a neighbour")
-        return adj.to(self.device)
-
-    def _subgoal_mask(self, node: torch.Tensor, last: torch.Tensor | None = None) -> torch.Tensor:
-        """Allowed subgoals ``[n, n_nodes]``: every node but the current one, or with
-        ``subgoal_edges`` its map neighbours only (the target's node, once known, stays allowed
-        from itself: reaching it means reaching the target); with ``no_return``, not the robots'
-        ``last`` nodes either (``[n]``, ``-1``: none) where another subgoal remains."""
-        if self.neighbours is not None:
-            mask = self.neighbours[node]  # advanced indexing: a copy
-        else:
-            mask = F.one_hot(node, self.n_nodes) == 0
-        target = self.target_node
-        if target is not None:
-            if self.neighbours is not None:
-                mask[:, target] |= node == target
-            else:
-                mask[:, target] = True
-        if self.no_return and last is not None:
-            back = F.one_hot(last.clamp(min=0), self.n_nodes).bool() & (last >= 0)[:, None]
-            kept = mask & ~back
-            mask = torch.where(kept.any(1, keepdim=True), kept, mask)
-        return mask
-
-    def _reached(
-        self,
-        next_node: torch.Tensor,
-        subgoal: torch.Tensor,
-        at_target: torch.Tensor,
-        start: torch.Tensor,
-    ) -> torch.Tensor:
-        """Whether each robot's step reached its subgoal: entering the node, or for the
-        target's node (:attr:`target_node`, once known) reaching the target (with
-        ``target_entry`` only for the options that started in that node, ``start``; the others
-        also by entering it)."""
-        reached = next_node == subgoal
-        target = self.target_node
-        if target is not None:
-            to_target = subgoal == target
-            if self.target_entry:
-                reached = reached | (to_target & at_target)
-                to_target = to_target & (start == target)
-            reached = torch.where(to_target, at_target, reached)
-        return reached
 
     def _option_limit(self, training: bool) -> int:
         if training and self.phase == 1:
@@ -550,6 +400,30 @@ class NavigationTrainer:
             return tracker.steps + 1  # before this step is recorded
         return tracker.decisions + repeat.would_end(info["next_node"], info["low_terminated"])
 
+    def _act(
+        self,
+        obs: TensorDictBase,
+        tracker: OptionTracker,
+        explore: bool,
+        repeat: ActionRepeat | None,
+        moves: LastMoves | None,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The compass move of every robot and its one-hot subgoal (HRL; ``None`` for the flat
+        agent). Robots without an option get a subgoal from H_DQN first; with ``repeat`` a
+        robot inside a repeated move keeps it."""
+        cells, node = obs["place_cells"], obs["pc_node"]
+        subgoal = None
+        if self.hierarchical:
+            need = ~tracker.active
+            if bool(need.any()):
+                g = self.high.act(self._high_obs(cells, node, tracker.last_node), explore)
+                tracker.begin(need, cells, node, g)
+            subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
+        action = self.low.act(self._low_obs(cells, subgoal, moves), explore)
+        if repeat is not None:
+            action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
+        return action, subgoal
+
     def _step(
         self,
         env: EnvBase,
@@ -565,91 +439,100 @@ class NavigationTrainer:
         evaluation) only those robots step (a partial step: the others are neither moved nor
         rendered) and none is reset. With ``moves`` (``no_reverse``) a new decision never
         reverses the robot's last move (the caller records this step's moves in them)."""
-        cells, node = obs["place_cells"], obs["pc_node"]
-        subgoal = None
-        if self.hierarchical:
-            need = ~tracker.active
-            if bool(need.any()):
-                g = self.high.act(self._high_obs(cells, node, tracker.last_node), explore)
-                tracker.begin(need, cells, node, g)
-            subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
-        action = self.low.act(self._low_obs(cells, subgoal, moves), explore)
-        if repeat is not None:
-            action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
-        td = obs.select(*_OBS_KEYS).clone(False)
+        action, subgoal = self._act(obs, tracker, explore, repeat, moves)
+        td = obs.select(*OBS_KEYS).clone(False)
         td["action"] = action
         if active is None:
             td, next_obs = env.step_and_maybe_reset(td)
         else:
             td["_step"] = active
             td = env.step(td)
-            next_obs = td["next"].select(*_OBS_KEYS)
+            next_obs = td["next"].select(*OBS_KEYS)
         nxt = td["next"]
-        next_cells, next_node = nxt["place_cells"], nxt["pc_node"]
+        node, next_node = obs["pc_node"], nxt["pc_node"]
         env_reward = nxt["reward"].reshape(-1)
         terminated, done = nxt["terminated"].reshape(-1), nxt["done"].reshape(-1)
         collided = nxt["collided"].reshape(-1)
-        at_target = terminated & ~collided  # the env ends an episode at the target or a wall
-        r_e = extrinsic_reward(env_reward, node, next_node, self.rewards)
         info = {
-            "cells": cells,
+            "cells": obs["place_cells"],
             "node": node,
             "action": action,
-            "next_cells": next_cells,
+            "next_cells": nxt["place_cells"],
             "next_node": next_node,
-            "r_e": r_e,
+            "r_e": extrinsic_reward(env_reward, node, next_node, self.rewards),
             "node_changed": next_node != node,  # the high-level state changes r_e pays for
             "env_reward": env_reward,
             "terminated": terminated,
             "done": done,
             "collided": collided,
-            "at_target": at_target,
+            "at_target": terminated & ~collided,  # the env ends episodes at the target or a wall
             "pose": nxt["pose"],
             "subgoal": subgoal,
         }
         if self.hierarchical:
-            reached = self._reached(next_node, tracker.subgoal, at_target, tracker.start_node)
-            info["goal"] = tracker.subgoal.clone()
-            info["start"] = tracker.start_node.clone()
-            info["reached"] = reached
-            info["r_i"] = intrinsic_reward(reached, collided, self.rewards)
-            info["low_terminated"] = terminated | reached | collided
-            timeout = self._option_used(tracker, repeat, info) >= self._option_limit(explore)
-            info["option_end"] = reached | done | timeout
-            if self.change_per_option:  # r^e: the penalty once, where the option's node changed
-                changed = info["option_end"] & (next_node != tracker.start_node)
-                r_e = env_reward + self.rewards.node_change * changed.to(env_reward.dtype)
-                info["r_e"], info["node_changed"] = r_e, changed
-            tracker.record(r_e)
-            # an option that runs out of steps is a failure: "the episode terminates without a
-            # positive reward. This encourages the high-level policy to always select the nearby
-            # subgoals" (Section 5.4.1): terminal for H_DQN's transition and, outside phase 1
-            # (whose short random options only pre-train L_DQN), the end of the episode
-            failed = timeout & ~reached & ~done
-            high_terminated, high_done = terminated, done
-            if self.timeout_ends_episode:
-                high_terminated, high_done = terminated | failed, done | failed
-                restart = active is None and not (explore and self.phase == 1)
-                if restart and bool(failed.any()):
-                    next_obs = self._reset_robots(env, next_obs, failed)
-                    terminated, done = high_terminated, high_done
-                    info["terminated"], info["done"] = terminated, done
-            info["failed"] = failed
-            if repeat is not None:  # before the option ends: M may count the decisions
-                self._end_decisions(repeat, info)
-                tracker.decided(info["decision_end"])
-            high = tracker.end(info["option_end"], next_cells, high_terminated, high_done)
-            tracker.moved(node, next_node)
-            if self.mask_current_node:
-                ended = info["option_end"]
-                high["action_mask"] = self._subgoal_mask(high["pc_node"])
-                last = tracker.last_node[ended]
-                high["next", "action_mask"] = self._subgoal_mask(next_node[ended], last)
-            tracker.restart(info["done"])  # after the masks: a truncated episode bootstraps
-            info["high"] = high
+            restart = active is None and not (explore and self.phase == 1)
+            next_obs = self._option_step(info, env, next_obs, tracker, explore, repeat, restart)
         elif repeat is not None:
             self._end_decisions(repeat, info)
         return info, next_obs
+
+    def _option_step(
+        self,
+        info: dict[str, torch.Tensor],
+        env: EnvBase,
+        next_obs: TensorDictBase,
+        tracker: OptionTracker,
+        explore: bool,
+        repeat: ActionRepeat | None,
+        restart: bool,
+    ) -> TensorDictBase:
+        """The options' side of a step (HRL): whether each robot reached its subgoal, the
+        intrinsic reward, which options end (reached, episode over, timed out) and their
+        H_DQN transitions (``info["high"]``). With ``timeout_ends_episode`` a timed-out option
+        fails: terminal for H_DQN and, with ``restart``, the robot starts a new episode."""
+        next_node, at_target = info["next_node"], info["at_target"]
+        terminated, done, collided = info["terminated"], info["done"], info["collided"]
+        reached = self.subgoal_rules.reached(
+            next_node, tracker.subgoal, at_target, tracker.start_node
+        )
+        info["goal"] = tracker.subgoal.clone()
+        info["start"] = tracker.start_node.clone()
+        info["reached"] = reached
+        info["r_i"] = intrinsic_reward(reached, collided, self.rewards)
+        info["low_terminated"] = terminated | reached | collided
+        timeout = self._option_used(tracker, repeat, info) >= self._option_limit(explore)
+        info["option_end"] = reached | done | timeout
+        if self.change_per_option:  # r^e: the penalty once, where the option's node changed
+            changed = info["option_end"] & (next_node != tracker.start_node)
+            env_reward = info["env_reward"]
+            info["r_e"] = env_reward + self.rewards.node_change * changed.to(env_reward.dtype)
+            info["node_changed"] = changed
+        tracker.record(info["r_e"])
+        # an option that runs out of steps is a failure: "the episode terminates without a
+        # positive reward. This encourages the high-level policy to always select the nearby
+        # subgoals" (Section 5.4.1): terminal for H_DQN's transition and, outside phase 1
+        # (whose short random options only pre-train L_DQN), the end of the episode
+        failed = timeout & ~reached & ~done
+        high_terminated, high_done = terminated, done
+        if self.timeout_ends_episode:
+            high_terminated, high_done = terminated | failed, done | failed
+            if restart and bool(failed.any()):
+                next_obs = self._reset_robots(env, next_obs, failed)
+                info["terminated"], info["done"] = high_terminated, high_done
+        info["failed"] = failed
+        if repeat is not None:  # before the option ends: M may count the decisions
+            self._end_decisions(repeat, info)
+            tracker.decided(info["decision_end"])
+        high = tracker.end(info["option_end"], info["next_cells"], high_terminated, high_done)
+        tracker.moved(info["node"], next_node)
+        if self.mask_current_node:
+            ended = info["option_end"]
+            high["action_mask"] = self.subgoal_rules.mask(high["pc_node"])
+            last = tracker.last_node[ended]
+            high["next", "action_mask"] = self.subgoal_rules.mask(next_node[ended], last)
+        tracker.restart(info["done"])  # after the masks: a truncated episode bootstraps
+        info["high"] = high
+        return next_obs
 
     def _end_decisions(self, repeat: ActionRepeat, info: dict[str, torch.Tensor]) -> None:
         """Add this step to every robot's repeated action; end the decisions that stop here and
@@ -674,7 +557,7 @@ class NavigationTrainer:
         n = mask.shape[0]
         fresh = env.reset(TensorDict(_reset=mask.reshape(n, 1), batch_size=[n], device=mask.device))
         out = next_obs.clone(False)
-        for key in _OBS_KEYS:
+        for key in OBS_KEYS:
             m = mask.reshape(n, *([1] * (fresh[key].ndim - 1)))
             out[key] = torch.where(m, fresh[key], next_obs[key])
         return out
@@ -718,22 +601,16 @@ class NavigationTrainer:
         own = info["decisions"] if self.repeat is not None else self._low_transitions(info)
         credited = None
         if self.hindsight:  # stored after the robots' own transitions, in the same call
-            relabeled = (
-                self._decision_hindsight(info)
-                if self.repeat is not None
-                else self._hindsight_transitions(info)
-            )
+            relabeled = self._hindsight(info)
             own, credited = torch.cat([own, relabeled]), own.shape[0]
         if self.no_reverse:  # the moves allowed at s': all but the reverse of the last one
             own["next", "action_mask"] = allowed_after(own["action"], self.n_actions)
         self.low.extend(own, credited=credited)
         if self.hierarchical:
-            self._count_options(info, self._options)
+            count_options(info, self._options)
             high = info["high"].exclude("pc_node")
             self.high.extend(high, credit=phase == 2)
-        if self.target_subgoal:
-            won = info["next_node"][info["at_target"]]
-            self.goal_visits += torch.bincount(won.cpu(), minlength=self.n_nodes)
+        self.subgoal_rules.visit_goal(info["next_node"][info["at_target"]])
         self.env_steps += info["action"].shape[0]
         self._ep_return += info["r_e"]
         self._ep_length += 1
@@ -756,113 +633,13 @@ class NavigationTrainer:
         self.timings["act_env"] += mid - start
         self.timings["learn"] += time.perf_counter() - mid
 
-    def _hindsight_transitions(self, info: dict[str, torch.Tensor]) -> TensorDict:
-        """Push this step into each robot's recent steps; for robots that entered a new node
-        (no collision), return their steps since they were last in it (at most
-        ``hindsight``) relabeled with that node as the subgoal."""
-        r = self._recent
-        new = {
-            "cells": info["cells"],
-            "action": info["action"],
-            "next_cells": info["next_cells"],
-            "next_node": info["next_node"],
-            "valid": torch.ones_like(info["done"]),
-        }
-        for key, value in new.items():
-            r[key] = torch.cat([value[:, None], r[key][:, :-1]], 1)
-        entered, goal, to_target = self._relabel_goal(
-            info["node"], info["next_node"], info["collided"], info["at_target"]
-        )
-        # step k (k steps before this one) belongs to the relabeled episode if every later step
-        # started outside the goal node (the state after step j is the start of step j - 1);
-        # the target ends the episode, so every earlier step started away from it
-        outside = (r["next_node"] != goal[:, None]) | to_target[:, None]
-        outside[:, 0] = True
-        seg = entered[:, None] & r["valid"] & outside.cumprod(1).bool()
-        r["valid"] = r["valid"] & ~info["done"][:, None]  # episodes end: forget their steps
-        i, k = seg.nonzero(as_tuple=True)
-        n = len(i)
-        g = F.one_hot(goal[i], self.n_nodes).float()
-        first = k == 0
-        reward = torch.where(first, self.rewards.subgoal, self.rewards.step).reshape(n, 1)
-        return TensorDict(
-            place_cells=r["cells"][i, k],
-            subgoal=g,
-            action=r["action"][i, k],
-            next=TensorDict(
-                place_cells=r["next_cells"][i, k],
-                subgoal=g,
-                reward=reward.float(),
-                terminated=first.reshape(n, 1),
-                done=first.reshape(n, 1),
-                batch_size=[n],
-            ),
-            batch_size=[n],
-        )
-
-    def _relabel_goal(
-        self,
-        node: torch.Tensor,
-        next_node: torch.Tensor,
-        collided: torch.Tensor,
-        at_target: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Hindsight's goal for robots that moved from ``node`` to ``next_node``: ``(entered,
-        goal, to_target)``. A robot entered a goal when it reached a new node without a collision;
-        with a known :attr:`target_node`, reaching the target counts as reaching the target's
-        node, and entering that node counts only with ``target_entry``."""
-        entered = (next_node != node) & ~collided
-        to_target = torch.zeros_like(entered)
-        target = self.target_node
-        if target is not None:
-            to_target = at_target & ~collided
-            if not self.target_entry:  # entering the target's node does not reach it
-                entered = entered & (next_node != target)
-            entered = entered | to_target
-            next_node = torch.where(to_target, target, next_node)
-        return entered, next_node, to_target
-
-    def _decision_hindsight(self, info: dict[str, torch.Tensor]) -> TensorDict:
-        """The decisions that ended by entering a new node (no collision), relabeled with that
-        node as their subgoal (the target's node as :meth:`_relabel_goal` says): ``+0.2`` on the
-        last of their ``n`` steps, ``-0.01`` before, terminal (:func:`hindsight_reward`)."""
-        dec, end = info["decisions"], info["decision_end"]
-        entered, goal, _ = self._relabel_goal(
-            info["decision_node"], info["next_node"][end], info["collided"][end],
-            info["at_target"][end],
-        )  # fmt: skip
-        out = dec[entered].clone()
-        n = out.shape[0]
-        g = F.one_hot(goal[entered], self.n_nodes).float()
-        steps = info["decision_steps"][entered]
-        gamma = 1.0 if self.per_decision else self.cfg.gamma  # within the decision
-        reward = hindsight_reward(steps, gamma, self.rewards.step, self.rewards.subgoal)
-        out["subgoal"] = g
-        out["next", "subgoal"] = g
-        out["next", "reward"] = reward.reshape(n, 1)
-        out["next", "terminated"] = torch.ones(n, 1, dtype=torch.bool, device=g.device)
-        out["next", "done"] = torch.ones(n, 1, dtype=torch.bool, device=g.device)
-        return out
-
-    @staticmethod
-    def _count_options(
-        info: dict[str, torch.Tensor], counts: dict[str, int], weight: torch.Tensor | None = None
-    ) -> None:
-        """Add this step's ended options to ``counts`` (option success rate: a diagnostic),
-        each robot's ``weight`` times (default once)."""
-        end = info["option_end"]
-        if not bool(end.any()):
-            return
-        move = end & (info["goal"] != info["start"])
-        w = torch.ones_like(end, dtype=torch.long) if weight is None else weight
-
-        def count(mask: torch.Tensor) -> int:
-            return int((w * mask).sum())
-
-        counts["ended"] += count(end)
-        counts["reached"] += count(end & info["reached"])
-        counts["moves"] += count(move)
-        counts["moves_reached"] += count(move & info["reached"])
+    def _hindsight(self, info: dict[str, torch.Tensor]) -> TensorDict:
+        """This step's low-level transitions relabeled in hindsight (:mod:`.hindsight`): the
+        decisions, or with single steps the robots' recent steps, that entered a new node."""
+        if self.repeat is not None:
+            gamma = 1.0 if self.per_decision else self.cfg.gamma  # within the decision
+            return relabel_decisions(info, self.subgoal_rules, self.rewards, gamma)
+        return self.recent.relabel(info, self.subgoal_rules, self.rewards)
 
     def run_steps(self, n: int) -> None:
         """Run ``n`` iterations of the training loop (all robots step once each; acting,
@@ -970,86 +747,42 @@ class NavigationTrainer:
         tracker = OptionTracker(
             n, self.n_cells, self.cfg.gamma, self.device, self.smdp, self.per_decision
         )
-        repeat = self._action_repeat(n)
-        moves = self._last_moves(n)
-        ret = torch.zeros(n, device=self.device)
-        length = torch.zeros(n, dtype=torch.long, device=self.device)
-        success = torch.zeros(n, dtype=torch.bool, device=self.device)
-        collided = torch.zeros(n, dtype=torch.bool, device=self.device)
-        starts = obs["pose"].clone()
-        if once_per_start:
-            source, copies = distinct_starts(starts)
-        else:
-            source, copies = torch.arange(n, device=self.device), torch.ones_like(length)
-        active = copies > 0
-        paths = [starts[:, :2].clone()]
-        # discounted sums per episode (gamma^t, t = env steps = length so far, or the decisions
-        # so far with per_decision): the env's reward (+2 / -1) and the high-level state changes
-        # as r_e counts them (every change of the PC-GWR node, or with node_change_per=option
-        # every option that ends in another node), whatever the agent's reward makes of them
-        decisions = torch.zeros(n, dtype=torch.long, device=self.device)
-        env_value = torch.zeros(n, device=self.device)
-        change_value = torch.zeros(n, device=self.device)
-        traj = {"pose": [obs["pose"][0].tolist()], "node": [int(obs["pc_node"][0])], "subgoal": []}
-        options = {"ended": 0, "reached": 0, "moves": 0, "moves_reached": 0}
-        while bool(active.any()):
+        repeat, moves = self._action_repeat(n), self._last_moves(n)
+        tally = EpisodeTally(
+            obs["pose"], obs["pc_node"], self.cfg.gamma, self.per_decision, once_per_start
+        )
+        options = new_option_counts()
+        while tally.running:
+            active = tally.active
             info, obs = self._step(env, obs, tracker, False, repeat, active.clone(), moves)
             if moves is not None:
                 moves.record(info["action"], info["done"])
             if self.hierarchical:
                 per_robot = {k: v[active] for k, v in info.items() if k in _PER_ROBOT}
-                self._count_options(per_robot, options, copies[active])
-            if bool(active[0]):
-                traj["pose"].append(info["pose"][0].tolist())
-                traj["node"].append(int(info["next_node"][0]))
-                traj["subgoal"].append(int(info["goal"][0]) if self.hierarchical else -1)
-            ret += torch.where(active, info["r_e"], torch.zeros_like(ret))
-            k = decisions if self.per_decision else length
-            discount = torch.where(active, self.cfg.gamma ** k.float(), 0.0)
-            env_value += discount * info["env_reward"]
-            change_value += discount * info["node_changed"].float()
-            length += active.long()
-            decisions += (active & info["decision_end"]) if repeat is not None else active
-            success |= active & info["at_target"]
-            collided |= active & info["collided"]
-            paths.append(info["pose"][:, :2].clone())
-            active &= ~info["done"]
-        ret, length, success, collided = (
-            ret[source],
-            length[source],
-            success[source],
-            collided[source],
-        )
-        self.last_trajectory = traj
-        self.last_episodes = {
-            "start": starts,
-            "success": success,
-            "length": length,
-            "collided": collided,
-            "paths": torch.stack(paths, 1)[source],
-            "decisions": decisions[source],
-            "discounted_env_return": env_value[source],
-            "discounted_node_changes": change_value[source],
-        }
+                count_options(per_robot, options, tally.copies[active])
+            tally.add(info, info["decision_end"] if repeat is not None else None)
+        self.last_trajectory = tally.trajectory
+        self.last_episodes = tally.episodes()
         self.timings["eval"] += time.perf_counter() - start
-        row = {
+        return {
             "episode": self.episodes,
             "env_steps": self.env_steps,
-            "reward": float(ret.mean()),
-            "success": float(success.float().mean()),
-            "length": float(length.float().mean()),
+            **tally.summary(),
+            **self._learning_statistics(),
+            **option_statistics("eval", options),
+        }
+
+    def _learning_statistics(self) -> dict[str, float]:
+        """Epsilon and last loss of each level, and the mean return of the last 100 training
+        episodes (NaN where there is none)."""
+        recent = self.train_returns[-100:]
+        return {
             "eps_low": self.low.epsilon,
             "eps_high": self.high.epsilon if self.hierarchical else float("nan"),
-            "train_return": (
-                sum(self.train_returns[-100:]) / len(self.train_returns[-100:])
-                if self.train_returns
-                else float("nan")
-            ),
+            "train_return": sum(recent) / len(recent) if recent else float("nan"),
             "loss_low": self.low.last_loss,
             "loss_high": self.high.last_loss if self.hierarchical else float("nan"),
         }
-        row.update(_option_statistics("eval", options))
-        return row
 
     def _training_statistics(self) -> dict[str, Any]:
         """The training episodes from random starts since the previous evaluation (NaN before
@@ -1058,11 +791,11 @@ class NavigationTrainer:
         ended = self._episodes_ended
         row = {
             "train_episodes": ended["ended"],
-            "train_success": _ratio(ended["at_target"], ended["ended"]),
-            **_option_statistics("train", self._options),
+            "train_success": success_ratio(ended["at_target"], ended["ended"]),
+            **option_statistics("train", self._options),
         }
         self._episodes_ended = dict.fromkeys(ended, 0)
-        self._options = dict.fromkeys(self._options, 0)
+        self._options = new_option_counts()
         return row
 
     @torch.no_grad()
@@ -1075,104 +808,17 @@ class NavigationTrainer:
         q = self.high.qnet(torch.nan_to_num(self.node_cells))
         if self.mask_current_node:  # node k's typical cells are a state in node k
             nodes = torch.arange(self.n_nodes, device=q.device)
-            q = q.masked_fill(~self._subgoal_mask(nodes), -torch.inf)
+            q = q.masked_fill(~self.subgoal_rules.mask(nodes), -torch.inf)
         return torch.where(known, q.argmax(-1), -1).tolist()
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
-        obs = None if self._obs is None else self._obs.select(*_OBS_KEYS).to_dict()
-        return {
-            "agent": {
-                "kind": self.cfg.kind,
-                "envs": self.cfg.envs,
-                "n_cells": self.n_cells,
-                "n_nodes": self.n_nodes,
-            },
-            "low": self.low.state_dict(),
-            "high": self.high.state_dict() if self.hierarchical else None,
-            "tracker": self.tracker.state_dict(),
-            "env": _base_env(self.env).get_state(),
-            "obs": obs,
-            "ep_return": self._ep_return,
-            "ep_length": self._ep_length,
-            "counters": {
-                "episodes": self.episodes,
-                "env_steps": self.env_steps,
-                "next_eval": self.next_eval,
-                "next_checkpoint": self.next_checkpoint,
-            },
-            "options": dict(self._options),
-            "episodes_ended": dict(self._episodes_ended),
-            "recent": dict(self._recent) if self.hindsight else None,
-            "goal_visits": self.goal_visits.clone(),
-            "repeat": self.repeat.state_dict() if self.repeat is not None else None,
-            "moves": self.moves.state_dict() if self.moves is not None else None,
-            "best": self.best.state_dict() if self.validation_env is not None else None,
-            "history": self.history,
-            "subgoal_table": self.subgoal_table,
-            "last_trajectory": self.last_trajectory,
-            "train_returns": self.train_returns,
-            "timings": dict(self.timings),
-            "torch_rng": torch.get_rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
-            "global_rng_seeded": self._global_rng_seeded,
-        }
+        """Everything needed to continue the run (:func:`.trainer_state.trainer_state`); the
+        replay memories are saved beside it (:meth:`save`)."""
+        return trainer_state(self)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        mine = {
-            "kind": self.cfg.kind,
-            "envs": self.cfg.envs,
-            "n_cells": self.n_cells,
-            "n_nodes": self.n_nodes,
-        }
-        if dict(state["agent"]) != mine:
-            raise ValueError(
-                f"the checkpoint is of another agent ({dict(state['agent'])}) than this one "
-                f"({mine}): use another run folder or agent.resume=false"
-            )
-        self.low.load_state_dict(state["low"])
-        if self.hierarchical:
-            self.high.load_state_dict(state["high"])
-        self.tracker.load_state_dict(state["tracker"])
-        _base_env(self.env).set_state(state["env"])
-        self._obs = None
-        if state["obs"] is not None:
-            obs = state["obs"]
-            self._obs = TensorDict(
-                {k: obs[k] for k in _OBS_KEYS}, batch_size=[self.cfg.envs], device=self.device
-            )
-        self._ep_return = state["ep_return"].to(self.device)
-        self._ep_length = state["ep_length"].to(self.device)
-        c = state["counters"]
-        self.episodes, self.env_steps = int(c["episodes"]), int(c["env_steps"])
-        self.next_eval, self.next_checkpoint = int(c["next_eval"]), int(c["next_checkpoint"])
-        if self.hindsight and state.get("recent") is not None:
-            self._recent = {k: v.to(self.device) for k, v in state["recent"].items()}
-        if "goal_visits" in state:  # checkpoints before the learned target node have none
-            self.goal_visits = state["goal_visits"].long().cpu().clone()
-        _load_part(
-            self.repeat,
-            state,
-            "repeat",
-            "repeated actions",
-            f"action_repeat = {self.action_repeat}",
-        )
-        _load_part(self.moves, state, "moves", "last moves", "no_reverse = true")
-        if self.validation_env is not None:
-            _load_part(self.best, state, "best", "validated policy", "validation_episodes > 0")
-        if "options" in state:  # checkpoints before the option statistics have none
-            self._options = {k: int(v) for k, v in state["options"].items()}
-        if "episodes_ended" in state:  # nor those before the training success rate
-            self._episodes_ended = {k: int(v) for k, v in state["episodes_ended"].items()}
-        self.history = [dict(r) for r in state["history"]]
-        self.subgoal_table = [dict(r) for r in state["subgoal_table"]]
-        self.last_trajectory = {k: list(v) for k, v in state["last_trajectory"].items()}
-        self.train_returns = list(state["train_returns"])
-        self.timings = dict(state["timings"])
-        torch.set_rng_state(state["torch_rng"])
-        if state.get("cuda_rng") is not None:
-            torch.cuda.set_rng_state_all(list(state["cuda_rng"]))
-        self._global_rng_seeded = bool(state["global_rng_seeded"])
+        load_trainer_state(self, state)
 
     def save(self, folder: str | Path, keep: int = 2) -> Path:
         """Write a checkpoint ``folder/ep-<episodes>/`` (state + replay memories, each file's

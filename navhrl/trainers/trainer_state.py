@@ -1,0 +1,152 @@
+"""The checkpoint state of a :class:`navhrl.trainers.navigation.NavigationTrainer`.
+
+Everything needed to continue a run exactly where it stopped: networks, target networks,
+optimisers, epsilon and counters (each level's :class:`DoubleDQN` state), the in-flight options,
+repeated moves, last moves and recent steps of every robot, the env's poses and generator, the
+current observation, the learned target node, the best validated policy, the records (learning
+curve, Table 1, the last trajectory, the training returns, timings) and the global random
+generators. The replay memories are saved beside it by the learners.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs import EnvBase
+
+if TYPE_CHECKING:
+    from navhrl.trainers.navigation import NavigationTrainer
+
+__all__ = ["AGENT_KEYS", "OBS_KEYS", "RECORD_KEYS", "load_trainer_state", "trainer_state"]
+
+#: what the agent reads of an observation: the place cells, their node, the collision flag
+AGENT_KEYS = ("place_cells", "pc_node", "collided")
+#: carried along for the records only (Figure 10's trajectory): never read by the agent
+RECORD_KEYS = ("pose",)
+OBS_KEYS = AGENT_KEYS + RECORD_KEYS
+
+
+def base_env(env: EnvBase) -> EnvBase:
+    """The env under a ``TransformedEnv`` (the env itself otherwise)."""
+    return getattr(env, "base_env", env)
+
+
+def _agent(trainer: NavigationTrainer) -> dict[str, Any]:
+    return {
+        "kind": trainer.cfg.kind,
+        "envs": trainer.cfg.envs,
+        "n_cells": trainer.n_cells,
+        "n_nodes": trainer.n_nodes,
+    }
+
+
+def _state_or_none(part) -> Any:
+    return None if part is None else part.state_dict()
+
+
+def trainer_state(t: NavigationTrainer) -> dict[str, Any]:
+    """The trainer's state as a tree of tensors, numbers, strings, lists and dicts."""
+    obs = None if t._obs is None else t._obs.select(*OBS_KEYS).to_dict()
+    return {
+        "agent": _agent(t),
+        "low": t.low.state_dict(),
+        "high": _state_or_none(t.high),
+        "tracker": t.tracker.state_dict(),
+        "env": base_env(t.env).get_state(),
+        "obs": obs,
+        "ep_return": t._ep_return,
+        "ep_length": t._ep_length,
+        "counters": {
+            "episodes": t.episodes,
+            "env_steps": t.env_steps,
+            "next_eval": t.next_eval,
+            "next_checkpoint": t.next_checkpoint,
+        },
+        "options": dict(t._options),
+        "episodes_ended": dict(t._episodes_ended),
+        "recent": _state_or_none(t.recent),
+        "goal_visits": t.goal_visits.clone(),
+        "repeat": _state_or_none(t.repeat),
+        "moves": _state_or_none(t.moves),
+        "best": t.best.state_dict() if t.validation_env is not None else None,
+        "history": t.history,
+        "subgoal_table": t.subgoal_table,
+        "last_trajectory": t.last_trajectory,
+        "train_returns": t.train_returns,
+        "timings": dict(t.timings),
+        "torch_rng": torch.get_rng_state(),
+        "cuda_rng": torch.cuda.get_rng_state_all() if t.device.type == "cuda" else None,
+        "global_rng_seeded": t._global_rng_seeded,
+    }
+
+
+def load_trainer_state(t: NavigationTrainer, state: dict[str, Any]) -> None:
+    """Restore :func:`trainer_state`'s tree into ``t`` (an agent of the same kind, robots,
+    cells and nodes; a part that ``t`` uses but the checkpoint lacks is an error naming it)."""
+    mine = _agent(t)
+    if dict(state["agent"]) != mine:
+        raise ValueError(
+            f"the checkpoint is of another agent ({dict(state['agent'])}) than this one "
+            f"({mine}): use another run folder or agent.resume=false"
+        )
+    t.low.load_state_dict(state["low"])
+    if t.hierarchical:
+        t.high.load_state_dict(state["high"])
+    _load_robots(t, state)
+    _load_records(t, state)
+    torch.set_rng_state(state["torch_rng"])
+    if state.get("cuda_rng") is not None:
+        torch.cuda.set_rng_state_all(list(state["cuda_rng"]))
+    t._global_rng_seeded = bool(state["global_rng_seeded"])
+
+
+def _load_part(part, state: dict[str, Any], key: str, what: str, setting: str) -> None:
+    """Load ``part`` (per-robot state, ``None``: not used) from ``state[key]``."""
+    if part is None:
+        return
+    if state.get(key) is None:
+        raise ValueError(
+            f"the checkpoint has no {what} but agent.{setting}: use another run folder or "
+            "agent.resume=false"
+        )
+    part.load_state_dict(state[key])
+
+
+def _load_robots(t: NavigationTrainer, state: dict[str, Any]) -> None:
+    """The per-robot state: options, env poses, observation, episode sums, recent steps,
+    repeated and last moves, and the learned target node."""
+    t.tracker.load_state_dict(state["tracker"])
+    base_env(t.env).set_state(state["env"])
+    t._obs = None
+    if state["obs"] is not None:
+        obs = state["obs"]
+        t._obs = TensorDict({k: obs[k] for k in OBS_KEYS}, batch_size=[t.cfg.envs], device=t.device)
+    t._ep_return = state["ep_return"].to(t.device)
+    t._ep_length = state["ep_length"].to(t.device)
+    if t.recent is not None and state.get("recent") is not None:
+        t.recent.load_state_dict(state["recent"], t.device)
+    if "goal_visits" in state:  # checkpoints before the learned target node have none
+        t.goal_visits = state["goal_visits"].long().cpu().clone()
+    repeat = f"action_repeat = {t.action_repeat}"
+    _load_part(t.repeat, state, "repeat", "repeated actions", repeat)
+    _load_part(t.moves, state, "moves", "last moves", "no_reverse = true")
+
+
+def _load_records(t: NavigationTrainer, state: dict[str, Any]) -> None:
+    """Counters, the best validated policy and the records."""
+    c = state["counters"]
+    t.episodes, t.env_steps = int(c["episodes"]), int(c["env_steps"])
+    t.next_eval, t.next_checkpoint = int(c["next_eval"]), int(c["next_checkpoint"])
+    if t.validation_env is not None:
+        _load_part(t.best, state, "best", "validated policy", "validation_episodes > 0")
+    if "options" in state:  # checkpoints before the option statistics have none
+        t._options = {k: int(v) for k, v in state["options"].items()}
+    if "episodes_ended" in state:  # nor those before the training success rate
+        t._episodes_ended = {k: int(v) for k, v in state["episodes_ended"].items()}
+    t.history = [dict(r) for r in state["history"]]
+    t.subgoal_table = [dict(r) for r in state["subgoal_table"]]
+    t.last_trajectory = {k: list(v) for k, v in state["last_trajectory"].items()}
+    t.train_returns = list(state["train_returns"])
+    t.timings = dict(state["timings"])
