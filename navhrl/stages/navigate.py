@@ -322,37 +322,12 @@ def _navigate(
 ) -> dict[str, Any]:
     trainer = make_trainer(agent, setup, cfg.device, cfg.progress)
     ckpt_dir = folder / "checkpoints"
-    ckpt_dir.mkdir(parents=True, exist_ok=True)
-    link = run_dir / "checkpoints"
-    if not link.exists() and not link.is_symlink():
-        link.symlink_to(ckpt_dir.resolve(), target_is_directory=True)
     label = paradigm_label(cfg.agent.kind, setup["n_nodes"])
     tag = f"navigate/{label}"
-    if not agent.resume:
-        refuse_fresh_start(ckpt_dir)
-    resumed_from = latest_checkpoint(ckpt_dir) if agent.resume else None
-    if resumed_from is not None:
-        trainer.load(resumed_from)
+    resumed_from = _resume(trainer, agent, ckpt_dir, run_dir)
     start_episodes, start_steps = trainer.episodes, trainer.env_steps
-    clock = {"t": time.perf_counter(), "steps": trainer.env_steps}
-
-    def on_eval(row: dict[str, Any]) -> None:
-        atomic_write_text(run_dir / "learning_curve.csv", _csv(trainer.history))
-        now = time.perf_counter()
-        rate = (trainer.env_steps - clock["steps"]) / max(now - clock["t"], 1e-9)
-        clock.update(t=now, steps=trainer.env_steps)
-        log_metrics(tag, {**row, "env_steps_per_s": rate}, step=int(row["episode"]))
-        log.info(
-            "eval @%d: reward %.2f success %.2f length %.0f eps %.2f",
-            row["episode"],
-            row["reward"],
-            row["success"],
-            row["length"],
-            row["eps_low"],
-        )
-
     start = time.perf_counter()
-    history = trainer.train(agent.episodes, ckpt_dir, on_eval)
+    history = trainer.train(agent.episodes, ckpt_dir, _eval_logger(trainer, run_dir, tag))
     wall = time.perf_counter() - start
     atomic_write_text(run_dir / "learning_curve.csv", _csv(history))
     t = dict(trainer.timings)  # the training run's own (the final evaluation is timed apart)
@@ -371,51 +346,8 @@ def _navigate(
     table2["success_rate_evaluations"] = table2["success_rate"]
     table2["success_rate"] = final["success"]["live_fixed"]  # Table 2: the live chain's
     table2["success_rate_random_starts"] = final["success"]["live_random"]
-    save_figure(
-        figure9(
-            history,
-            label,
-            table2["convergence_episode"],
-            agent.phase1_episodes if trainer.hierarchical else 0,
-            kept["episode"],
-        ),
-        run_dir / "figure9.png",
-    )
-    columns = table1_columns(trainer.subgoal_table, agent.table1_columns)
-    atomic_write_text(run_dir / "table1.md", table1_markdown(columns))
-    atomic_write_text(
-        run_dir / "table1.csv",
-        _csv(
-            [
-                {
-                    "episode": c["episode"],
-                    **{f"node_{k + 1}": g + 1 for k, g in enumerate(c["subgoals"])},
-                }
-                for c in trainer.subgoal_table
-            ]
-        ),
-    )
-    atomic_write_text(run_dir / "table2.md", _table2_markdown(label, table2))
-    write_json(run_dir / "trajectory.json", final["trajectory"])
-    save_figure(
-        figure10(setup["world"], final["trajectory"], setup["centroid"], setup["edges"]),
-        run_dir / "figure10.png",
-    )
+    columns = _write_results(trainer, agent, setup, label, table2, kept, final, run_dir)
     new_steps, new_episodes = trainer.env_steps - start_steps, trainer.episodes - start_episodes
-    train_s = t["act_env"] + t["learn"]
-    throughput = {
-        "wall_seconds": wall,
-        "new_episodes": new_episodes,
-        "new_env_steps": new_steps,
-        "env_steps_per_s": new_steps / wall if wall > 0 else math.nan,
-        "seconds_per_episode": wall / new_episodes if new_episodes else math.nan,
-        "timings_total_s": t,
-        "train_fraction_learning": t["learn"] / train_s if train_s > 0 else math.nan,
-    }
-    if new_episodes:
-        throughput["estimated_hours_for_paper_run"] = (
-            PAPER_EPISODES * throughput["seconds_per_episode"] / 3600
-        )
     summary = {
         "stage": "navigate",
         "paradigm": label,
@@ -433,13 +365,101 @@ def _navigate(
         "final_evaluation": final,
         "last_training_eval": history[-1] if history else None,
         "table1_episodes": [c["episode"] for c in columns],
-        "throughput": throughput,
+        "throughput": _throughput(wall, new_episodes, new_steps, t),
         "figures": ["figure9.png", "figure10.png"],
         "tables": ["table1.md", "table2.md"],
         "files": ["learning_curve.csv", "table1.csv", "trajectory.json", "checkpoints/"],
     }
     write_json(run_dir / "summary.json", summary)
-    log_summary(tag, {"table2": table2, "throughput": throughput})
+    log_summary(tag, {"table2": table2, "throughput": summary["throughput"]})
     log_figures(tag, run_dir, summary["figures"])
     log.info("navigate: %s", table2)
     return summary
+
+
+def _resume(trainer, agent: AgentConfig, ckpt_dir: Path, run_dir: Path) -> Path | None:
+    """Link the run folder to the agent's checkpoints and continue from the newest intact one
+    (``agent.resume``); a fresh start over existing checkpoints is refused."""
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    link = run_dir / "checkpoints"
+    if not link.exists() and not link.is_symlink():
+        link.symlink_to(ckpt_dir.resolve(), target_is_directory=True)
+    if not agent.resume:
+        refuse_fresh_start(ckpt_dir)
+        return None
+    resumed_from = latest_checkpoint(ckpt_dir)
+    if resumed_from is not None:
+        trainer.load(resumed_from)
+    return resumed_from
+
+
+def _eval_logger(trainer, run_dir: Path, tag: str):
+    """The training loop's ``on_eval``: the learning curve so far, tracked metrics (with the
+    env steps per second since the last evaluation) and a log line."""
+    clock = {"t": time.perf_counter(), "steps": trainer.env_steps}
+
+    def on_eval(row: dict[str, Any]) -> None:
+        atomic_write_text(run_dir / "learning_curve.csv", _csv(trainer.history))
+        now = time.perf_counter()
+        rate = (trainer.env_steps - clock["steps"]) / max(now - clock["t"], 1e-9)
+        clock.update(t=now, steps=trainer.env_steps)
+        log_metrics(tag, {**row, "env_steps_per_s": rate}, step=int(row["episode"]))
+        log.info(
+            "eval @%d: reward %.2f success %.2f length %.0f eps %.2f",
+            row["episode"],
+            row["reward"],
+            row["success"],
+            row["length"],
+            row["eps_low"],
+        )
+
+    return on_eval
+
+
+def _write_results(
+    trainer, agent: AgentConfig, setup, label, table2, kept, final, run_dir: Path
+) -> list[dict[str, Any]]:
+    """Figure 9, Tables 1 and 2, the trajectory and Figure 10; returns Table 1's columns."""
+    save_figure(
+        figure9(
+            trainer.history,
+            label,
+            table2["convergence_episode"],
+            agent.phase1_episodes if trainer.hierarchical else 0,
+            kept["episode"],
+        ),
+        run_dir / "figure9.png",
+    )
+    columns = table1_columns(trainer.subgoal_table, agent.table1_columns)
+    atomic_write_text(run_dir / "table1.md", table1_markdown(columns))
+    rows = [
+        {"episode": c["episode"], **{f"node_{k + 1}": g + 1 for k, g in enumerate(c["subgoals"])}}
+        for c in trainer.subgoal_table
+    ]
+    atomic_write_text(run_dir / "table1.csv", _csv(rows))
+    atomic_write_text(run_dir / "table2.md", _table2_markdown(label, table2))
+    write_json(run_dir / "trajectory.json", final["trajectory"])
+    save_figure(
+        figure10(setup["world"], final["trajectory"], setup["centroid"], setup["edges"]),
+        run_dir / "figure10.png",
+    )
+    return columns
+
+
+def _throughput(
+    wall: float, new_episodes: int, new_steps: int, t: dict[str, float]
+) -> dict[str, Any]:
+    """Wall time, episodes and env steps of this call's training, and where the time went."""
+    train_s = t["act_env"] + t["learn"]
+    out = {
+        "wall_seconds": wall,
+        "new_episodes": new_episodes,
+        "new_env_steps": new_steps,
+        "env_steps_per_s": new_steps / wall if wall > 0 else math.nan,
+        "seconds_per_episode": wall / new_episodes if new_episodes else math.nan,
+        "timings_total_s": t,
+        "train_fraction_learning": t["learn"] / train_s if train_s > 0 else math.nan,
+    }
+    if new_episodes:
+        out["estimated_hours_for_paper_run"] = PAPER_EPISODES * out["seconds_per_episode"] / 3600
+    return out

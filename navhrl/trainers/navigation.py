@@ -42,7 +42,6 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torch.nn import functional as F
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
@@ -51,6 +50,7 @@ from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 from navhrl.state_io import load_tree, save_tree
 from navhrl.trainers.action_repeat import ActionRepeat
+from navhrl.trainers.agent_step import AgentStep
 from navhrl.trainers.best_policy import BestPolicy
 from navhrl.trainers.evaluation import (
     EpisodeTally,
@@ -62,9 +62,9 @@ from navhrl.trainers.evaluation import (
 from navhrl.trainers.hindsight import RecentSteps, relabel_decisions
 from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.no_reverse import LastMoves, allowed_after
-from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
+from navhrl.trainers.options import OptionTracker, Rewards
 from navhrl.trainers.subgoals import SubgoalRules
-from navhrl.trainers.trainer_state import OBS_KEYS, load_trainer_state, trainer_state
+from navhrl.trainers.trainer_state import load_trainer_state, trainer_state
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
 
@@ -178,6 +178,11 @@ class NavigationTrainer:
         self._set_rules(cfg, subgoal_edges)
         self._set_repeats(int(cfg.action_repeat), cfg.discount_unit, cfg.option_unit)
         self._build_learners(cfg, cell_stats)
+        self.step_logic = AgentStep(
+            self.low, self.high, self.subgoal_rules, self.rewards, self.n_nodes,
+            cfg.option_steps, cfg.phase1_option_steps, self.mask_current_node,
+            self.timeout_ends_episode, self.change_per_option, self.options_in_decisions,
+        )  # fmt: skip
         self.node_cells = None if node_cells is None else node_cells.float().to(self.device)
         self._build_envs(cfg, make_env)
         self.tracker = OptionTracker(
@@ -364,66 +369,6 @@ class NavigationTrainer:
     def target_subgoal(self) -> bool:
         return self.subgoal_rules.target_subgoal
 
-    def _high_obs(
-        self, cells: torch.Tensor, node: torch.Tensor, last: torch.Tensor | None = None
-    ) -> TensorDict:
-        """H_DQN's input: place cells (and the mask of allowed subgoals: not the node)."""
-        td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        if self.mask_current_node:
-            td["action_mask"] = self.subgoal_rules.mask(node, last)
-        return td
-
-    @staticmethod
-    def _low_obs(
-        cells: torch.Tensor, subgoal: torch.Tensor | None, moves: LastMoves | None
-    ) -> TensorDict:
-        """L_DQN's input: place cells (the one-hot subgoal; the moves allowed)."""
-        td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        if subgoal is not None:
-            td["subgoal"] = subgoal
-        if moves is not None:
-            td["action_mask"] = moves.allowed()
-        return td
-
-    def _option_limit(self, training: bool) -> int:
-        if training and self.phase == 1:
-            return self.cfg.phase1_option_steps
-        return self.cfg.option_steps
-
-    def _option_used(
-        self, tracker: OptionTracker, repeat: ActionRepeat | None, info: dict[str, torch.Tensor]
-    ) -> torch.Tensor:
-        """What each option has used of its limit after this step: env steps, or with
-        ``option_unit="decision"`` its decisions, this one included if it ends by itself
-        (its repeat is used up, the node changed, or L_DQN's episode ended)."""
-        if not self.options_in_decisions or repeat is None:
-            return tracker.steps + 1  # before this step is recorded
-        return tracker.decisions + repeat.would_end(info["next_node"], info["low_terminated"])
-
-    def _act(
-        self,
-        obs: TensorDictBase,
-        tracker: OptionTracker,
-        explore: bool,
-        repeat: ActionRepeat | None,
-        moves: LastMoves | None,
-    ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """The compass move of every robot and its one-hot subgoal (HRL; ``None`` for the flat
-        agent). Robots without an option get a subgoal from H_DQN first; with ``repeat`` a
-        robot inside a repeated move keeps it."""
-        cells, node = obs["place_cells"], obs["pc_node"]
-        subgoal = None
-        if self.hierarchical:
-            need = ~tracker.active
-            if bool(need.any()):
-                g = self.high.act(self._high_obs(cells, node, tracker.last_node), explore)
-                tracker.begin(need, cells, node, g)
-            subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
-        action = self.low.act(self._low_obs(cells, subgoal, moves), explore)
-        if repeat is not None:
-            action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
-        return action, subgoal
-
     def _step(
         self,
         env: EnvBase,
@@ -434,133 +379,8 @@ class NavigationTrainer:
         active: torch.Tensor | None = None,
         moves: LastMoves | None = None,
     ) -> tuple[dict[str, torch.Tensor], TensorDictBase]:
-        """Act for every robot, step the env; return what happened and the next root obs.
-        Robots whose episode ends start the next one (training); with ``active`` (an
-        evaluation) only those robots step (a partial step: the others are neither moved nor
-        rendered) and none is reset. With ``moves`` (``no_reverse``) a new decision never
-        reverses the robot's last move (the caller records this step's moves in them)."""
-        action, subgoal = self._act(obs, tracker, explore, repeat, moves)
-        td = obs.select(*OBS_KEYS).clone(False)
-        td["action"] = action
-        if active is None:
-            td, next_obs = env.step_and_maybe_reset(td)
-        else:
-            td["_step"] = active
-            td = env.step(td)
-            next_obs = td["next"].select(*OBS_KEYS)
-        nxt = td["next"]
-        node, next_node = obs["pc_node"], nxt["pc_node"]
-        env_reward = nxt["reward"].reshape(-1)
-        terminated, done = nxt["terminated"].reshape(-1), nxt["done"].reshape(-1)
-        collided = nxt["collided"].reshape(-1)
-        info = {
-            "cells": obs["place_cells"],
-            "node": node,
-            "action": action,
-            "next_cells": nxt["place_cells"],
-            "next_node": next_node,
-            "r_e": extrinsic_reward(env_reward, node, next_node, self.rewards),
-            "node_changed": next_node != node,  # the high-level state changes r_e pays for
-            "env_reward": env_reward,
-            "terminated": terminated,
-            "done": done,
-            "collided": collided,
-            "at_target": terminated & ~collided,  # the env ends episodes at the target or a wall
-            "pose": nxt["pose"],
-            "subgoal": subgoal,
-        }
-        if self.hierarchical:
-            restart = active is None and not (explore and self.phase == 1)
-            next_obs = self._option_step(info, env, next_obs, tracker, explore, repeat, restart)
-        elif repeat is not None:
-            self._end_decisions(repeat, info)
-        return info, next_obs
-
-    def _option_step(
-        self,
-        info: dict[str, torch.Tensor],
-        env: EnvBase,
-        next_obs: TensorDictBase,
-        tracker: OptionTracker,
-        explore: bool,
-        repeat: ActionRepeat | None,
-        restart: bool,
-    ) -> TensorDictBase:
-        """The options' side of a step (HRL): whether each robot reached its subgoal, the
-        intrinsic reward, which options end (reached, episode over, timed out) and their
-        H_DQN transitions (``info["high"]``). With ``timeout_ends_episode`` a timed-out option
-        fails: terminal for H_DQN and, with ``restart``, the robot starts a new episode."""
-        next_node, at_target = info["next_node"], info["at_target"]
-        terminated, done, collided = info["terminated"], info["done"], info["collided"]
-        reached = self.subgoal_rules.reached(
-            next_node, tracker.subgoal, at_target, tracker.start_node
-        )
-        info["goal"] = tracker.subgoal.clone()
-        info["start"] = tracker.start_node.clone()
-        info["reached"] = reached
-        info["r_i"] = intrinsic_reward(reached, collided, self.rewards)
-        info["low_terminated"] = terminated | reached | collided
-        timeout = self._option_used(tracker, repeat, info) >= self._option_limit(explore)
-        info["option_end"] = reached | done | timeout
-        if self.change_per_option:  # r^e: the penalty once, where the option's node changed
-            changed = info["option_end"] & (next_node != tracker.start_node)
-            env_reward = info["env_reward"]
-            info["r_e"] = env_reward + self.rewards.node_change * changed.to(env_reward.dtype)
-            info["node_changed"] = changed
-        tracker.record(info["r_e"])
-        # an option that runs out of steps is a failure: "the episode terminates without a
-        # positive reward. This encourages the high-level policy to always select the nearby
-        # subgoals" (Section 5.4.1): terminal for H_DQN's transition and, outside phase 1
-        # (whose short random options only pre-train L_DQN), the end of the episode
-        failed = timeout & ~reached & ~done
-        high_terminated, high_done = terminated, done
-        if self.timeout_ends_episode:
-            high_terminated, high_done = terminated | failed, done | failed
-            if restart and bool(failed.any()):
-                next_obs = self._reset_robots(env, next_obs, failed)
-                info["terminated"], info["done"] = high_terminated, high_done
-        info["failed"] = failed
-        if repeat is not None:  # before the option ends: M may count the decisions
-            self._end_decisions(repeat, info)
-            tracker.decided(info["decision_end"])
-        high = tracker.end(info["option_end"], info["next_cells"], high_terminated, high_done)
-        tracker.moved(info["node"], next_node)
-        if self.mask_current_node:
-            ended = info["option_end"]
-            high["action_mask"] = self.subgoal_rules.mask(high["pc_node"])
-            last = tracker.last_node[ended]
-            high["next", "action_mask"] = self.subgoal_rules.mask(next_node[ended], last)
-        tracker.restart(info["done"])  # after the masks: a truncated episode bootstraps
-        info["high"] = high
-        return next_obs
-
-    def _end_decisions(self, repeat: ActionRepeat, info: dict[str, torch.Tensor]) -> None:
-        """Add this step to every robot's repeated action; end the decisions that stop here and
-        put their L_DQN transitions in ``info["decisions"]`` (and their start nodes and lengths,
-        for hindsight)."""
-        if self.hierarchical:
-            reward, terminated = info["r_i"], info["low_terminated"]
-            done = terminated | info["option_end"]
-        else:
-            reward, terminated, done = info["r_e"], info["terminated"], info["done"]
-        repeat.record(reward)
-        ending = repeat.ending(info["next_node"], done)
-        info["decision_end"] = ending
-        info["decision_node"] = repeat.start_node[ending].clone()
-        info["decision_steps"] = repeat.steps[ending].clone()
-        info["decisions"] = repeat.end(ending, info["next_cells"], terminated, done)
-
-    @staticmethod
-    def _reset_robots(env: EnvBase, next_obs: TensorDictBase, mask: torch.Tensor) -> TensorDictBase:
-        """Start new episodes for the robots in ``mask`` (the env's partial reset); the others
-        keep ``next_obs``."""
-        n = mask.shape[0]
-        fresh = env.reset(TensorDict(_reset=mask.reshape(n, 1), batch_size=[n], device=mask.device))
-        out = next_obs.clone(False)
-        for key in OBS_KEYS:
-            m = mask.reshape(n, *([1] * (fresh[key].ndim - 1)))
-            out[key] = torch.where(m, fresh[key], next_obs[key])
-        return out
+        """One step of every robot (:class:`AgentStep`) in the current phase."""
+        return self.step_logic(env, obs, tracker, explore, self.phase, repeat, active, moves)
 
     def _low_transitions(self, info: dict[str, torch.Tensor]) -> TensorDict:
         n = info["action"].shape[0]
