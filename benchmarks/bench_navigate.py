@@ -131,6 +131,36 @@ def update_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
     ]  # fmt: skip
 
 
+def act_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
+    """One epsilon-greedy L_DQN decision for ``agent.envs`` robots (with the no-reverse mask)
+    through TorchRL's ``QValueActor -> EGreedyModule`` and through ``DoubleDQN.act``'s tensor
+    path (the same actions from the same draws), side by side."""
+    learner = DoubleDQN(
+        L_DQN(n_cells, n_nodes, hidden=agent.low.hidden), ["place_cells", "subgoal"], 8,
+        lr=agent.low.lr, action_mask_key="action_mask", eps_init=0.5, eps_end=0.5,
+    )  # fmt: skip
+    n = agent.envs
+    obs = TensorDict(
+        place_cells=torch.randn(n, n_cells),
+        subgoal=F.one_hot(torch.randint(n_nodes, (n,)), n_nodes).float(),
+        action_mask=torch.rand(n, 8) < 0.8,
+        batch_size=[n],
+    )
+    obs["action_mask"][:, 0] = True
+
+    def modules():
+        return learner.policy(obs.select(*learner.act_keys))["action"]
+
+    with torch.no_grad():
+        torchrl = 1e3 * median_seconds(modules, repeats=repeats, warmup=5)
+        tensors = 1e3 * median_seconds(lambda: learner.act(obs, True), repeats=repeats, warmup=5)
+    return [
+        {"what": f"L_DQN act ({n} robots): TorchRL modules", "ms": torchrl, "x_torchrl": 1.0},
+        {"what": f"L_DQN act ({n} robots): DoubleDQN.act", "ms": tensors,
+         "x_torchrl": tensors / torchrl},
+    ]  # fmt: skip
+
+
 def throughput_row(
     name: str, agent, make_env, setup: dict, steps: int, learn: bool, torchrl: bool = False
 ) -> dict:
@@ -192,6 +222,7 @@ def main() -> None:
     n_cells = int(data["pc_cells"].shape[-1])
     rows = latency_rows(net, gwr, renderer, n_cells, args.repeats)
     rows += update_rows(agent_config(cfg), n_cells, gwr.n_nodes, args.repeats)
+    rows += act_rows(agent_config(cfg), n_cells, gwr.n_nodes, args.repeats)
     cache = pose_cache(cfg, renderer, net, folder)
     setup = {
         "n_cells": n_cells,
@@ -255,6 +286,7 @@ def main() -> None:
             "what",
             "ms",
             "x_floor",
+            "x_torchrl",
             "gflop_s",
             "envs",
             "batch",

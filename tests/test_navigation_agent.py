@@ -532,6 +532,38 @@ def test_low_level_transition_keeps_the_subgoal(corridor) -> None:
 
 
 # ---------------------------------------------------------------------------- current-node mask
+@pytest.mark.parametrize("masked", [False, True])
+def test_act_equals_torchrls_policy_modules_draw_for_draw(masked) -> None:
+    """``DoubleDQN.act`` gives the actions of ``QValueActor`` (greedy) and ``QValueActor`` ->
+    ``EGreedyModule`` (explore) from the same global random state, at an epsilon between 0 and 1,
+    with and without an action mask."""
+    torch.manual_seed(0)
+    learner = DoubleDQN(
+        H_DQN(3, 5, hidden=(8,)), ["place_cells"], 5, lr=1e-3, eps_init=0.6, eps_end=0.1,
+        eps_anneal=10, action_mask_key="action_mask" if masked else None,
+    )  # fmt: skip
+    learner.anneal(4)  # epsilon 0.4
+    n = 200
+    obs = TensorDict(place_cells=torch.randn(n, 3), batch_size=[n])
+    if masked:
+        obs["action_mask"] = torch.rand(n, 5) < 0.6
+        obs["action_mask"][:, 2] = True  # at least one allowed action
+    for explore in (False, True):
+        torch.manual_seed(7)
+        mine = learner.act(obs, explore)
+        torch.manual_seed(7)
+        module = learner.policy if explore else learner.actor
+        theirs = module(obs.select(*learner.act_keys).clone())["action"]
+        assert mine.dtype == theirs.dtype == torch.long
+        assert torch.equal(mine, theirs), explore
+        if masked:
+            assert bool(obs["action_mask"].gather(1, mine[:, None]).all())
+    torch.manual_seed(7)
+    greedy = learner.act(obs, False)
+    torch.manual_seed(7)
+    assert 0.2 < float((learner.act(obs, True) != greedy).float().mean()) < 0.5  # ~eps * 4/5
+
+
 def test_action_mask_restricts_choices_and_the_double_dqn_target() -> None:
     torch.manual_seed(0)
     learner = DoubleDQN(

@@ -190,9 +190,25 @@ class DoubleDQN:
 
     @torch.no_grad()
     def act(self, td: TensorDictBase, explore: bool) -> torch.Tensor:
-        """Actions for a batch of observations: epsilon-greedy or greedy (``argmax Q``)."""
-        out = (self.policy if explore else self.actor)(td.select(*self.act_keys))
-        return out["action"]
+        """Actions ``[B]`` for a batch of observations: epsilon-greedy or greedy (``argmax Q``
+        over the allowed actions). The same actions, from the same random draws, as
+        :attr:`policy` (``QValueActor`` then ``EGreedyModule``) and :attr:`actor`, computed on
+        the tensors without their TensorDict round trips (tested equal)."""
+        q = self.qnet(*(td.get(k) for k in self.in_keys))
+        mask = td.get(self.action_mask_key) if self.action_mask_key else None
+        if mask is not None:
+            q = torch.where(mask, q, torch.finfo(q.dtype).min)
+        action = q.argmax(-1)
+        if not explore:
+            return action
+        eps = self.egreedy.eps
+        explored = torch.rand(action.shape, device=eps.device) < eps
+        if mask is None:
+            random = torch.randint(0, self.n_actions, action.shape, device=self.device)
+        else:
+            flat = mask.reshape(-1, self.n_actions).float()
+            random = torch.multinomial(flat, 1).reshape(action.shape)
+        return torch.where(explored, random, action)
 
     # ---------------------------------------------------------------- learning
     def extend(
