@@ -138,8 +138,6 @@ def trained_encoders(cfg: DictConfig) -> tuple[dict[str, nn.Module], dict[str, A
 def _trained_encoders(
     cfg: DictConfig, splits: dict, folder: Path
 ) -> tuple[dict[str, nn.Module], dict[str, Any]]:
-    c = cfg.camera
-    image_shape = (c.height, c.width, 3)
     nets, timings = {}, {}
     for name, (split_name, dim_key) in NETWORKS.items():
         if name == "baseline" and not cfg.encoder.baseline:
@@ -149,53 +147,58 @@ def _trained_encoders(
                 f"network {name!r} trains on the {split_name!r} frames, but the exploration "
                 f"dataset has none (set explore.{split_name}_frames > 0)"
             )
-        dim = int(cfg.encoder[dim_key])
-        ideal = name == "place_cells" and cfg.encoder.place_model == "ideal"
-        if ideal:
-            net = IdealPlaceCells(dim)
-        elif name == "place_cells" and cfg.encoder.place_model == "pca":
-            net = PixelPCA(dim, image_shape, seed=int(cfg.encoder.seed))
-        else:
-            net = make_encoder(cfg.encoder, dim, image_shape, slowness_pairs(cfg, name))
-        net = net.to(cfg.device)
-        variant = _variant(cfg, name)
-        path = folder / f"{name}{variant}.safetensors"
-        meta = {"kind": name, "output_dim": dim, "image_shape": list(image_shape)}
-        loaded = load_or_rebuild(cfg, path, load_module, net, path, expect=meta)
-        if loaded is not None:
-            nets[name] = loaded
-            log.info("loaded %s from %s", name, path)
-            continue
-        if ideal:  # no frames: the fields are spread over the free space
-            world = make_renderer(cfg).world
-            nets[name] = net.place(world, seed=int(cfg.encoder.seed))
-            save_module(nets[name], path, {**meta, "frames": 0, "train_seconds": 0.0})
-            log.info("placed %d ideal place cells (an upper bound) -> %s", dim, path)
-            continue
-        seqs = _sequences(splits[split_name], sequence_key(cfg, name))
-        n_frames = sum(s.shape[0] for s in seqs)
-        log.info(
-            "training %s on %d %s frames (%d sequences)", name, n_frames, split_name, len(seqs)
-        )
-        start = time.perf_counter()
-        net.fit(seqs)
-        _check_trained(net, name, path)
-        seconds = time.perf_counter() - start
-        timings[name] = {
-            "frames": n_frames,
-            "seconds": seconds,
-            "ms_per_frame": 1e3 * seconds / n_frames,
-        }
-        save_module(net, path, {**meta, "frames": n_frames, "train_seconds": seconds})
-        nets[name] = net
-        log.info(
-            "trained %s in %.0f s (%.1f ms/frame) -> %s",
-            name,
-            seconds,
-            timings[name]["ms_per_frame"],
-            path,
-        )
+        nets[name], timing = _encoder(cfg, name, splits[split_name], int(cfg.encoder[dim_key]),
+                                      folder)  # fmt: skip
+        if timing is not None:
+            timings[name] = timing
     return nets, timings
+
+
+def _untrained(cfg: DictConfig, name: str, dim: int) -> nn.Module:
+    """Network ``name`` before training: the hierarchical SFA network, or for the place cells
+    the model ``encoder.place_model`` names."""
+    c = cfg.camera
+    image_shape = (c.height, c.width, 3)
+    model = cfg.encoder.place_model if name == "place_cells" else "sfa"
+    if model == "ideal":
+        return IdealPlaceCells(dim)
+    if model == "pca":
+        return PixelPCA(dim, image_shape, seed=int(cfg.encoder.seed))
+    return make_encoder(cfg.encoder, dim, image_shape, slowness_pairs(cfg, name))
+
+
+def _encoder(
+    cfg: DictConfig, name: str, split: Any, dim: int, folder: Path
+) -> tuple[nn.Module, dict[str, Any] | None]:
+    """Network ``name`` loaded from ``folder``, or trained on its ``split`` of the exploration
+    frames (ideal place cells: placed over the free space) and saved there; the timing of a
+    training (``None`` when loaded)."""
+    c = cfg.camera
+    net = _untrained(cfg, name, dim).to(cfg.device)
+    path = folder / f"{name}{_variant(cfg, name)}.safetensors"
+    meta = {"kind": name, "output_dim": dim, "image_shape": [c.height, c.width, 3]}
+    loaded = load_or_rebuild(cfg, path, load_module, net, path, expect=meta)
+    if loaded is not None:
+        log.info("loaded %s from %s", name, path)
+        return loaded, None
+    if isinstance(net, IdealPlaceCells):  # no frames: the fields are spread over the free space
+        net.place(make_renderer(cfg).world, seed=int(cfg.encoder.seed))
+        save_module(net, path, {**meta, "frames": 0, "train_seconds": 0.0})
+        log.info("placed %d ideal place cells (an upper bound) -> %s", dim, path)
+        return net, None
+    seqs = _sequences(split, sequence_key(cfg, name))
+    n_frames = sum(s.shape[0] for s in seqs)
+    log.info("training %s on %d frames (%d sequences)", name, n_frames, len(seqs))
+    start = time.perf_counter()
+    net.fit(seqs)
+    _check_trained(net, name, path)
+    seconds = time.perf_counter() - start
+    timing = {"frames": n_frames, "seconds": seconds, "ms_per_frame": 1e3 * seconds / n_frames}
+    save_module(net, path, {**meta, "frames": n_frames, "train_seconds": seconds})
+    log.info(
+        "trained %s in %.0f s (%.1f ms/frame) -> %s", name, seconds, timing["ms_per_frame"], path
+    )
+    return net, timing
 
 
 def _check_trained(net: nn.Module, name: str, path: Path) -> None:

@@ -231,39 +231,9 @@ def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     loc_err = localization_error(pc_test, pos, regions["centroid"])
     chance = (pos - data["pc_pose"][:, :2].mean(0)).norm(dim=-1)
     ori_err = torch.rad2deg(orientation_error(hd_test, heading, preferred))
-    hd_edges = hd.edges
-    contact = float(cfg.explore.speed) * int(cfg.map.subsample)
-    degree = torch.bincount(hd_edges.reshape(-1), minlength=hd.n_nodes)
-    pref_gap = torch.rad2deg(
-        orientation_error(hd_edges[:, 0], preferred[hd_edges[:, 1]], preferred)
-    )
     metrics = {
-        "pc_gwr": {
-            "nodes": pc.n_nodes,
-            "a_T": pc.config()["a_T"],
-            "localization_error_median": float(loc_err.median()),
-            "localization_error_mean": float(loc_err.mean()),
-            "localization_error_p90": float(loc_err.quantile(0.9)),
-            "chance_error_median": float(chance.median()),
-            "region_spread_median": float(regions["spread"].nanmedian()),
-            "edges": {
-                **edge_geometry(pc.edges, regions["centroid"], world),
-                # regions within one step of the (subsampled) exploration path of each other
-                **region_contact(pc.edges, train_nodes, data["pc_pose"][:, :2], world, contact),
-            },
-        },
-        "hd_gwr": {
-            "nodes": hd.n_nodes,
-            "a_T": hd.config()["a_T"],
-            "frames": cfg.map.hd_frames,
-            "training_samples": len(data["hd_cells"]),
-            "orientation_error_deg_median": float(ori_err.nanmedian()),
-            "orientation_error_deg_p90": float(ori_err.nanquantile(0.9)),
-            "frames_at_nodes_without_preference": float(ori_err.isnan().float().mean()),
-            "edges": len(hd_edges),
-            "degree_2_fraction": float((degree == 2).float().mean()),
-            "edge_heading_gap_deg_median": float(pref_gap.nanmedian()) if len(hd_edges) else 0.0,
-        },
+        "pc_gwr": _pc_metrics(cfg, pc, loc_err, chance, regions, train_nodes, data, world),
+        "hd_gwr": _hd_metrics(cfg, hd, ori_err, preferred, len(data["hd_cells"])),
         "held_out": {"positions": n_pos, "headings": n_dir},
     }
     start = torch.tensor(world.layout.start, dtype=torch.float32)
@@ -280,3 +250,43 @@ def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     write_json(run_dir / "summary.json", summary)
     log.info("maps: %s", metrics)
     return summary
+
+
+def _pc_metrics(cfg, pc, loc_err, chance, regions, train_nodes, data, world) -> dict[str, Any]:
+    """PC-GWR: localization error on held-out poses against chance, region spread, edges."""
+    contact = float(cfg.explore.speed) * int(cfg.map.subsample)
+    return {
+        "nodes": pc.n_nodes,
+        "a_T": pc.config()["a_T"],
+        "localization_error_median": float(loc_err.median()),
+        "localization_error_mean": float(loc_err.mean()),
+        "localization_error_p90": float(loc_err.quantile(0.9)),
+        "chance_error_median": float(chance.median()),
+        "region_spread_median": float(regions["spread"].nanmedian()),
+        "edges": {
+            **edge_geometry(pc.edges, regions["centroid"], world),
+            # regions within one step of the (subsampled) exploration path of each other
+            **region_contact(pc.edges, train_nodes, data["pc_pose"][:, :2], world, contact),
+        },
+    }
+
+
+def _hd_metrics(cfg, hd, ori_err, preferred, samples: int) -> dict[str, Any]:
+    """HD-GWR: orientation error on held-out poses, and its graph (degrees, heading gaps)."""
+    hd_edges = hd.edges
+    degree = torch.bincount(hd_edges.reshape(-1), minlength=hd.n_nodes)
+    pref_gap = torch.rad2deg(
+        orientation_error(hd_edges[:, 0], preferred[hd_edges[:, 1]], preferred)
+    )
+    return {
+        "nodes": hd.n_nodes,
+        "a_T": hd.config()["a_T"],
+        "frames": cfg.map.hd_frames,
+        "training_samples": samples,
+        "orientation_error_deg_median": float(ori_err.nanmedian()),
+        "orientation_error_deg_p90": float(ori_err.nanquantile(0.9)),
+        "frames_at_nodes_without_preference": float(ori_err.isnan().float().mean()),
+        "edges": len(hd_edges),
+        "degree_2_fraction": float((degree == 2).float().mean()),
+        "edge_heading_gap_deg_median": float(pref_gap.nanmedian()) if len(hd_edges) else 0.0,
+    }

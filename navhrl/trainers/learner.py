@@ -109,54 +109,16 @@ class DoubleDQN:
         action_mask_key: str | None = None,
         input_noise: Mapping[str, torch.Tensor] | None = None,
     ) -> None:
-        if not 0 < gamma <= 1:
-            raise ValueError(f"gamma must be in (0, 1], got {gamma}")
-        if updates_per_transition < 0:
-            raise ValueError(f"updates_per_transition must be >= 0, got {updates_per_transition}")
-        if loss_function not in DISTANCES:
-            raise ValueError(
-                f"loss_function must be one of {sorted(DISTANCES)}, got {loss_function!r}"
-            )
-        if eps_anneal < 1 or batch_size < 1 or buffer_size < batch_size:
-            raise ValueError(
-                f"need eps_anneal >= 1 and 1 <= batch_size <= buffer_size, got {eps_anneal}, "
-                f"{batch_size}, {buffer_size}"
-            )
+        _check_settings(gamma, updates_per_transition, loss_function, eps_anneal, batch_size,
+                        buffer_size)  # fmt: skip
         self.device = torch.device(device)
         self.n_actions = int(n_actions)
         self.in_keys = list(in_keys)
         self.action_mask_key = action_mask_key
         self.act_keys = self.in_keys + ([action_mask_key] if action_mask_key else [])
-        self.spec = Categorical(self.n_actions, device=self.device)
         self.qnet = qnet.to(self.device)
-        self.actor = QValueActor(
-            self.qnet, in_keys=self.in_keys, spec=self.spec, action_mask_key=action_mask_key
-        )
-        self.egreedy = EGreedyModule(
-            self.spec,
-            eps_init=eps_init,
-            eps_end=eps_end,
-            annealing_num_steps=int(eps_anneal),
-            action_mask_key=action_mask_key,
-        ).to(self.device)
-        self.policy = TensorDictSequential(self.actor, self.egreedy)
-        self.loss = DQNLoss(
-            self.actor,
-            loss_function=loss_function,
-            delay_value=True,
-            double_dqn=True,
-            action_space=self.spec,
-        )
-        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
-        self.gamma = float(gamma)
-        self.distance = loss_function
-        # the target network as a plain module on the loss's own target parameters
-        target_actor = copy.deepcopy(self.actor)
-        self.loss.target_value_network_params.to_module(target_actor)
-        self.target_qnet = target_actor.module[0].module
-        self.online_params = [p for p in self.qnet.parameters() if p.requires_grad]
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr, foreach=True)
-        self.target = HardUpdate(self.loss, value_network_update_interval=int(target_update))
+        self._build_policy(eps_init, eps_end, int(eps_anneal))
+        self._build_loss(loss_function, gamma, lr, int(target_update))
         self.batch_size = int(batch_size)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(int(buffer_size), device=self.device),
@@ -177,6 +139,43 @@ class DoubleDQN:
         self.updates = 0
         self.transitions = 0
         self.last_loss = float("nan")
+
+    def _build_policy(self, eps_init: float, eps_end: float, eps_anneal: int) -> None:
+        """The greedy ``QValueActor`` and the epsilon-greedy policy (with ``EGreedyModule``)."""
+        mask = self.action_mask_key
+        self.spec = Categorical(self.n_actions, device=self.device)
+        self.actor = QValueActor(
+            self.qnet, in_keys=self.in_keys, spec=self.spec, action_mask_key=mask
+        )
+        self.egreedy = EGreedyModule(
+            self.spec,
+            eps_init=eps_init,
+            eps_end=eps_end,
+            annealing_num_steps=eps_anneal,
+            action_mask_key=mask,
+        ).to(self.device)
+        self.policy = TensorDictSequential(self.actor, self.egreedy)
+
+    def _build_loss(self, loss_function: str, gamma: float, lr: float, target_update: int) -> None:
+        """``DQNLoss`` (its online and target parameters), the target network as a plain module
+        on the loss's target parameters, Adam, and the hard target update every
+        ``target_update`` steps."""
+        self.loss = DQNLoss(
+            self.actor,
+            loss_function=loss_function,
+            delay_value=True,
+            double_dqn=True,
+            action_space=self.spec,
+        )
+        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+        self.gamma = float(gamma)
+        self.distance = loss_function
+        target_actor = copy.deepcopy(self.actor)
+        self.loss.target_value_network_params.to_module(target_actor)
+        self.target_qnet = target_actor.module[0].module
+        self.online_params = [p for p in self.qnet.parameters() if p.requires_grad]
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr, foreach=True)
+        self.target = HardUpdate(self.loss, value_network_update_interval=target_update)
 
     # ---------------------------------------------------------------- acting
     @property
@@ -350,6 +349,27 @@ class DoubleDQN:
         rng = torch.Generator(device=tree.get("rng_device") or self.device)
         rng.set_state(tree["rng"])
         self.buffer.set_rng(rng)
+
+
+def _check_settings(
+    gamma: float,
+    updates_per_transition: float,
+    loss_function: str,
+    eps_anneal: int,
+    batch_size: int,
+    buffer_size: int,
+) -> None:
+    if not 0 < gamma <= 1:
+        raise ValueError(f"gamma must be in (0, 1], got {gamma}")
+    if updates_per_transition < 0:
+        raise ValueError(f"updates_per_transition must be >= 0, got {updates_per_transition}")
+    if loss_function not in DISTANCES:
+        raise ValueError(f"loss_function must be one of {sorted(DISTANCES)}, got {loss_function!r}")
+    if eps_anneal < 1 or batch_size < 1 or buffer_size < batch_size:
+        raise ValueError(
+            f"need eps_anneal >= 1 and 1 <= batch_size <= buffer_size, got {eps_anneal}, "
+            f"{batch_size}, {buffer_size}"
+        )
 
 
 _REPLAY_FORMAT = "navhrl-replay-1"
