@@ -197,6 +197,54 @@ def throughput_row(
     }
 
 
+def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
+    """The throughput rows: ``(name, agent config, env factory, learn, env steps)``; ``learn``
+    is True, False (acting and env only) or ``"torchrl"`` (through ``DQNLoss``)."""
+    base = agent_config(cfg)
+    base.eval_episodes = 1
+    base64 = agent_config(cfg)  # the same recipe with 64 robots per batched step
+    base64.eval_episodes, base64.envs = 1, 64
+
+    def agent(envs: int, batch: int, ratio: float, kind: str = "hrl"):
+        a = agent_config(cfg)
+        a.kind, a.envs, a.eval_episodes = kind, envs, 1
+        for level in (a.low, a.high):
+            level.batch_size, level.updates_per_transition = batch, ratio
+            level.warmup = max(batch, 64)
+        return a
+
+    return [
+        ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, steps // 4),
+        (f"HRL, agent=hrl ({base.envs} robots)", base, cached, True, steps),
+        ("HRL, agent=hrl (64 robots)", base64, cached, True, steps),
+        ("HRL, agent=hrl, TorchRL DQNLoss", base, cached, "torchrl", steps // 4),
+        ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, steps),
+        (
+            "HRL, batched, 32 samples/step, TorchRL DQNLoss",
+            agent(64, 256, 1 / 8),
+            cached,
+            "torchrl",
+            steps,
+        ),
+        ("HRL, batched, 8 samples/step", agent(64, 256, 1 / 32), cached, True, steps),
+        (
+            "D-DQN, batched, 8 samples/step",
+            agent(64, 256, 1 / 32, "ddqn"),
+            cached,
+            True,
+            steps,
+        ),
+        ("HRL, batched, acting + env only", agent(64, 256, 0.0), cached, False, steps),
+        (
+            "HRL, live render + SFA, acting only",
+            agent(16, 256, 0.0),
+            live,
+            False,
+            max(64, steps // 8),
+        ),
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="debug=smoke's tiny networks")
@@ -233,49 +281,7 @@ def main() -> None:
     }
     cached, live = env_factory(cfg, renderer, cache, gwr), env_factory(cfg, renderer, net, gwr)
 
-    base = agent_config(cfg)
-    base.eval_episodes = 1
-    base64 = agent_config(cfg)  # the same recipe with 64 robots per batched step
-    base64.eval_episodes, base64.envs = 1, 64
-
-    def agent(envs: int, batch: int, ratio: float, kind: str = "hrl"):
-        a = agent_config(cfg)
-        a.kind, a.envs, a.eval_episodes = kind, envs, 1
-        for level in (a.low, a.high):
-            level.batch_size, level.updates_per_transition = batch, ratio
-            level.warmup = max(batch, 64)
-        return a
-
-    runs = [
-        ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, args.steps // 4),
-        (f"HRL, agent=hrl ({base.envs} robots)", base, cached, True, args.steps),
-        ("HRL, agent=hrl (64 robots)", base64, cached, True, args.steps),
-        ("HRL, agent=hrl, TorchRL DQNLoss", base, cached, "torchrl", args.steps // 4),
-        ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, args.steps),
-        (
-            "HRL, batched, 32 samples/step, TorchRL DQNLoss",
-            agent(64, 256, 1 / 8),
-            cached,
-            "torchrl",
-            args.steps,
-        ),
-        ("HRL, batched, 8 samples/step", agent(64, 256, 1 / 32), cached, True, args.steps),
-        (
-            "D-DQN, batched, 8 samples/step",
-            agent(64, 256, 1 / 32, "ddqn"),
-            cached,
-            True,
-            args.steps,
-        ),
-        ("HRL, batched, acting + env only", agent(64, 256, 0.0), cached, False, args.steps),
-        (
-            "HRL, live render + SFA, acting only",
-            agent(16, 256, 0.0),
-            live,
-            False,
-            max(64, args.steps // 8),
-        ),
-    ]
+    runs = throughput_runs(cfg, cached, live, args.steps)
     for name, a, make_env, learn, steps in runs:
         torchrl = learn == "torchrl"
         rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl))

@@ -25,6 +25,28 @@ from navhrl.envs.world import World
 __all__ = ["PanoramaRenderer"]
 
 
+def _check_camera(
+    world: World,
+    camera_height: float,
+    width: int,
+    height: int,
+    fov_h: float,
+    fov_v: float,
+    chunk: int,
+    pixel_chunk: int | None,
+) -> None:
+    if not 0 < camera_height < world.wall_height:
+        raise ValueError(
+            f"camera_height must be in (0, wall_height={world.wall_height}), got {camera_height}"
+        )
+    if width < 1 or height < 2:
+        raise ValueError(f"panorama size must be at least 1 x 2, got {width} x {height}")
+    if not (0 < fov_h <= 360 and 0 < fov_v < 180):
+        raise ValueError(f"fields of view must be in (0, 360] and (0, 180), got {fov_h}, {fov_v}")
+    if chunk < 1 or (pixel_chunk is not None and pixel_chunk < 1):
+        raise ValueError(f"chunk sizes must be >= 1, got {chunk}, {pixel_chunk}")
+
+
 class PanoramaRenderer:
     """Render panoramas for a batch of poses.
 
@@ -62,17 +84,7 @@ class PanoramaRenderer:
         chunk: int = 64,
         pixel_chunk: int | None = None,
     ) -> None:
-        if not 0 < camera_height < world.wall_height:
-            raise ValueError(
-                f"camera_height must be in (0, wall_height={world.wall_height}), "
-                f"got {camera_height}"
-            )
-        if width < 1 or height < 2:
-            raise ValueError(f"panorama size must be at least 1 x 2, got {width} x {height}")
-        if not (0 < fov_h <= 360 and 0 < fov_v < 180):
-            raise ValueError(
-                f"fields of view must be in (0, 360] and (0, 180), got {fov_h}, {fov_v}"
-            )
+        _check_camera(world, camera_height, width, height, fov_h, fov_v, chunk, pixel_chunk)
         self.world = world
         self.device = dev = world.device
         self.camera_height = float(camera_height)
@@ -80,8 +92,6 @@ class PanoramaRenderer:
         self.fov_h, self.fov_v = float(fov_h), float(fov_v)
         self.texels_per_unit = float(texels_per_unit)
         self.floor_texels_per_unit = float(floor_texels_per_unit)
-        if chunk < 1 or (pixel_chunk is not None and pixel_chunk < 1):
-            raise ValueError(f"chunk sizes must be >= 1, got {chunk}, {pixel_chunk}")
         self.chunk, self.pixel_chunk = int(chunk), pixel_chunk
         x0, y0, x1, y1 = world.bounds
         floor_shape = (
@@ -92,7 +102,14 @@ class PanoramaRenderer:
             texture_seed, floor_shape=floor_shape, wall_landmarks=wall_landmarks
         ).to(dev)
         self._packed: tuple[torch.Tensor, int, torch.Tensor] | None = None
-        dev = self.device
+        self._camera_tables()
+        self._segment_tables()
+        self._workspace: _Workspace | None = None
+
+    def _camera_tables(self) -> None:
+        """Per column its azimuth, per row its elevation's tangent; the sky rows' backdrop
+        rows, and the tables that map a hit distance to wall and floor texture rows."""
+        dev, world = self.device, self.world
         # column j looks at heading + fov_h/2 - (j + 0.5) * fov_h / width  (left to right)
         step = self.fov_h / self.width
         rel_deg = self.fov_h / 2 - (torch.arange(self.width, dtype=torch.float64) + 0.5) * step
@@ -124,6 +141,10 @@ class PanoramaRenderer:
         # table @ [offset; per-column value] (see _affine_rows)
         self._wall_rows = torch.stack([torch.ones_like(slope), slope], 1)  # [H, 2]
         self._floor_rows = torch.stack([torch.ones_like(floor_dist), floor_dist], 1)  # [Hb, 2]
+
+    def _segment_tables(self) -> None:
+        """The world's wall segments as the ray caster reads them."""
+        dev, world = self.device, self.world
         offsets = [self.atlas.offsets[m] for m in MATERIALS]
         material_offset = torch.tensor(offsets, dtype=torch.float32, device=dev)
         v, q = world.seg_vec, world.seg_start
@@ -137,7 +158,6 @@ class PanoramaRenderer:
         self._id_bits = max(1, (world.n_segments - 1).bit_length())
         self._seg_ids = torch.arange(world.n_segments, dtype=torch.int32, device=dev)[:, None, None]
         self._floor_origin = torch.tensor(world.bounds[:2], dtype=torch.float32, device=dev)
-        self._workspace: _Workspace | None = None
 
     def cast(self, pos: torch.Tensor, heading: torch.Tensor) -> dict[str, torch.Tensor]:
         """Intersect every column's ray with every segment.

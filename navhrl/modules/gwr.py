@@ -510,13 +510,7 @@ class GWR(nn.Module):
         tried: list[tuple[int, float, int]] = []  # (size, a_T, seed)
         for _ in range(max_fits):
             u = _next_log_radius(lo, hi, n_lo, n_hi, n_nodes)
-            a_T = float(probe._activity_of(math.exp(u)))  # float64: exact far into the tails
-            if not 0.0 < a_T < 1.0:
-                raise ValueError(
-                    f"insertion radius {math.exp(u):.4g} needs a_T = {a_T} outside (0, 1) with "
-                    f"activity={probe.activity!r}, delta={probe.delta}: rescale the data or "
-                    "use activity='paper' with a delta of the order of sqrt(data diameter)"
-                )
+            a_T = _threshold_at(probe, math.exp(u))
             gwr = cls(**{**kwargs, "a_T": a_T, "seed": seed}).fit(x)
             tried.append((gwr.n_nodes, a_T, seed))
             if gwr.n_nodes == n_nodes:
@@ -529,23 +523,40 @@ class GWR(nn.Module):
             if hi - lo < _COLLAPSED:  # the size jumps over n_nodes here: reopen, next seed
                 seed += 1
                 lo, hi, n_lo, n_hi = u - _REOPEN, u + _REOPEN, None, None
-        below = [t for t in tried if t[0] < n_nodes]
-        above = [t for t in tried if t[0] > n_nodes]
-        closest = []
-        if below:
-            s = max(below, key=lambda t: t[0])
-            closest.append(f"{s[0]} nodes (a_T={s[1]:.6g}, seed={s[2]})")
-        if above:
-            s = min(above, key=lambda t: t[0])
-            closest.append(f"{s[0]} nodes (a_T={s[1]:.6g}, seed={s[2]})")
-        raise ValueError(
-            f"could not grow a GWR with exactly {n_nodes} nodes in {max_fits} fits; closest "
-            f"sizes found: {', '.join(closest)}. Try more max_fits, more max_epochs or a "
-            "different seed"
-        )
+        raise _no_fit(tried, n_nodes, max_fits)
 
 
 # ---------------------------------------------------------------------- utilities
+def _threshold_at(probe: GWR, radius: float) -> float:
+    """The insertion threshold ``a_T`` whose activity is reached at ``radius`` (in (0, 1))."""
+    a_T = float(probe._activity_of(radius))  # float64: exact far into the tails
+    if not 0.0 < a_T < 1.0:
+        raise ValueError(
+            f"insertion radius {radius:.4g} needs a_T = {a_T} outside (0, 1) with "
+            f"activity={probe.activity!r}, delta={probe.delta}: rescale the data or "
+            "use activity='paper' with a delta of the order of sqrt(data diameter)"
+        )
+    return a_T
+
+
+def _no_fit(tried: list[tuple[int, float, int]], n_nodes: int, max_fits: int) -> ValueError:
+    """The error of a size search that failed, naming the closest sizes below and above."""
+    below = [t for t in tried if t[0] < n_nodes]
+    above = [t for t in tried if t[0] > n_nodes]
+    closest = []
+    if below:
+        s = max(below, key=lambda t: t[0])
+        closest.append(f"{s[0]} nodes (a_T={s[1]:.6g}, seed={s[2]})")
+    if above:
+        s = min(above, key=lambda t: t[0])
+        closest.append(f"{s[0]} nodes (a_T={s[1]:.6g}, seed={s[2]})")
+    return ValueError(
+        f"could not grow a GWR with exactly {n_nodes} nodes in {max_fits} fits; closest "
+        f"sizes found: {', '.join(closest)}. Try more max_fits, more max_epochs or a "
+        "different seed"
+    )
+
+
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ValueError(message)
