@@ -34,7 +34,6 @@ from navhrl.envs.navigation_env import compass_index
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
 from navhrl.io import DamagedFileError, load_tensors, save_tensors
-from navhrl.modules.ideal_place_cells import reads_pose
 
 __all__ = ["PoseCodeCache"]
 
@@ -115,8 +114,10 @@ class PoseCodeCache:
         parts = []
         for i in tqdm(range(0, len(pos), batch), desc="pose-grid cache", disable=not progress):
             p, h = pos[i : i + batch].to(world.device), heading[i : i + batch].to(world.device)
-            pose = torch.cat([p, h[:, None]], -1)
-            x = pose if reads_pose(encoder) else renderer.render(p, h)  # ideal cells: the pose
+            if getattr(encoder, "input_key", "pixels") == "pose":  # the ideal place cells
+                x = torch.cat([p, h[:, None]], -1)
+            else:
+                x = renderer.render(p, h)
             parts.append(encoder(x).float().cpu())
         free_cells = torch.cat(parts).reshape(-1, N_HEADINGS, parts[0].shape[-1])
         # grid points outside free space copy their nearest free grid point

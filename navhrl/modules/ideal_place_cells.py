@@ -23,7 +23,7 @@ from torch import Tensor, nn
 if TYPE_CHECKING:
     from navhrl.envs.world import World
 
-__all__ = ["IdealPlaceCells", "reads_pose"]
+__all__ = ["IdealPlaceCells"]
 
 
 class IdealPlaceCells(nn.Module):
@@ -87,12 +87,6 @@ class IdealPlaceCells(nn.Module):
         xy = pose[..., :2].to(self.centres.dtype)
         d2 = (xy[..., None, :] - self.centres).square().sum(-1)
         return torch.exp(-d2 / (2 * self.width.square()))
-
-
-def reads_pose(net: nn.Module) -> bool:
-    """Whether ``net`` computes its cells from poses (``input_key = "pose"``: the ideal place
-    cells) rather than from images."""
-    return getattr(net, "input_key", "pixels") == "pose"
 
 
 def _nearest_distance(points: Tensor) -> Tensor:

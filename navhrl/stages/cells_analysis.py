@@ -17,7 +17,6 @@ from tqdm.auto import tqdm
 
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
-from navhrl.modules.ideal_place_cells import reads_pose
 
 __all__ = [
     "PoseGrid",
@@ -61,6 +60,12 @@ def pose_grid(world: World, spacing: float, n_headings: int, clearance: float) -
     return PoseGrid(
         pos[keep], ij.reshape(-1, 2)[keep], (len(ys), len(xs)), headings, (x0, x1, y0, y1)
     )
+
+
+def reads_pose(net: nn.Module) -> bool:
+    """Whether ``net`` computes its cells from poses (``input_key = "pose"``: the ideal place
+    cells, :class:`navhrl.modules.IdealPlaceCells`) rather than from images."""
+    return getattr(net, "input_key", "pixels") == "pose"
 
 
 @torch.no_grad()

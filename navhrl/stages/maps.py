@@ -15,10 +15,9 @@ from omegaconf import DictConfig, OmegaConf
 from navhrl.checkpoints import check_finite, load_module, save_module
 from navhrl.io import cache_lock, load_tensors, save_tensors, write_json
 from navhrl.modules import TopologicalMap
-from navhrl.modules.ideal_place_cells import reads_pose
 from navhrl.modules.topological_map import consecutive_changes, turn_vs_run_directions
 from navhrl.stages.cells import trained_encoders
-from navhrl.stages.cells_analysis import encode_frames, pose_grid, probe
+from navhrl.stages.cells_analysis import encode_frames, pose_grid, probe, reads_pose
 from navhrl.stages.common import (
     HD_ONLY,
     cache_key,

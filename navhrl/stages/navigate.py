@@ -34,8 +34,8 @@ from navhrl.config import AgentConfig
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
-from navhrl.modules.ideal_place_cells import reads_pose
 from navhrl.stages.cells import trained_encoders
+from navhrl.stages.cells_analysis import reads_pose
 from navhrl.stages.common import HD_ONLY, cache_key, load_or_rebuild, make_renderer
 from navhrl.stages.maps import maps_folder, trained_maps
 from navhrl.stages.maps_analysis import node_regions
