@@ -2,7 +2,9 @@
 
 The YAML files under ``conf/`` hold the values (every number of the paper, with a comment); these
 dataclasses define which keys exist, so a typo such as ``explore.turnig_frames=10`` fails with an
-error that names the key instead of being silently ignored.
+error that names the key instead of being silently ignored. Settings with a fixed set of values
+are typed by the enums of :mod:`navhrl.choices`, so Hydra rejects any other value when it
+composes the config.
 """
 
 from __future__ import annotations
@@ -13,6 +15,21 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from navhrl.choices import (
+    AgentKind,
+    Encoding,
+    GWRActivity,
+    HdFrames,
+    HdPairs,
+    LossFunction,
+    MapNormalise,
+    NodeChangePer,
+    PlaceModel,
+    PlaceSequences,
+    RepeatUnit,
+    Stage,
+    TrackingMode,
+)
 from navhrl.envs.layouts import LAYOUTS, Layout
 
 __all__ = [
@@ -117,9 +134,9 @@ class EncoderConfig:
     hd_cells: int = 50
     baseline: bool = True
     baseline_cells: int = 30
-    place_sequences: str = "segment"
-    place_model: str = "sfa"
-    hd_pairs: str = "all"
+    place_sequences: PlaceSequences = PlaceSequences.segment
+    place_model: PlaceModel = PlaceModel.sfa
+    hd_pairs: HdPairs = HdPairs.all
     seed: int = 0
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
 
@@ -136,7 +153,7 @@ class GWRConfig:
     S: float = 1.0
     a_max: int = 100
     max_epochs: int = 5
-    activity: str = "paper"
+    activity: GWRActivity = GWRActivity.paper
 
 
 @dataclass
@@ -146,8 +163,8 @@ class MapConfig:
     max_fits: int = 40
     subsample: int = 2
     seed: int = 0
-    normalise: str = "unit"
-    hd_frames: str = "all"
+    normalise: MapNormalise = MapNormalise.unit
+    hd_frames: HdFrames = HdFrames.all
     hd_projection: int = 0
     gwr: GWRConfig = field(default_factory=GWRConfig)
     hd_gwr: dict[str, Any] = field(default_factory=dict)
@@ -248,28 +265,28 @@ class AgentConfig:
             not the jitter of the best-matching node at region borders). HRL only.
     """
 
-    kind: str = "hrl"
+    kind: AgentKind = AgentKind.hrl
     episodes: int = 44000
     envs: int = 64
     gamma: float = 0.99
     option_steps: int = 100
     phase1_episodes: int = 2000
     phase1_option_steps: int = 30
-    loss_function: str = "smooth_l1"
+    loss_function: LossFunction = LossFunction.smooth_l1
     max_grad_norm: Any = 10.0
     normalize_inputs: bool = True
     input_clip: Any = 5.0
     input_noise: float = 0.2
-    encoding: str = "cache"
+    encoding: Encoding = Encoding.cache
     cache_spacing: float = 0.25
     smdp: bool = True
     mask_current_node: bool = True
     timeout_ends_episode: bool = True
     hindsight: int = 1
     action_repeat: int = 8
-    discount_unit: str = "decision"
-    option_unit: str = "decision"
-    node_change_per: str = "option"
+    discount_unit: RepeatUnit = RepeatUnit.decision
+    option_unit: RepeatUnit = RepeatUnit.decision
+    node_change_per: NodeChangePer = NodeChangePer.option
     target_subgoal: bool = True
     target_entry: bool = True
     neighbour_subgoals: bool = True
@@ -319,7 +336,7 @@ class PathsConfig:
 
 @dataclass
 class TrackingConfig:
-    mode: str = "offline"
+    mode: TrackingMode = TrackingMode.offline
     project: str = "navhrl"
     entity: Any = None
     group: Any = None
@@ -334,7 +351,7 @@ class PipelineConfig:
 
 @dataclass
 class NavhrlConfig:
-    stage: str = "all"
+    stage: Stage = Stage.all
     device: str = "cpu"
     threads: Any = None
     seed: int = 0

@@ -5,7 +5,8 @@ the key, the value and what is allowed: keys the schema does not know (also thos
 ``+agent.<key>=...``), values out of range, a start or target inside an obstacle, outside the
 arena or within ``env.body_radius`` of a wall, a device this machine does not have, and
 exploration splits too small for the networks trained on them. Keys a config group does not
-have (an older or newer schema) are skipped.
+have (an older or newer schema) are skipped. Settings with a fixed set of values are enums in
+the schema (:mod:`navhrl.config`): Hydra rejects any other value before this runs.
 """
 
 from __future__ import annotations
@@ -22,9 +23,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from navhrl.config import NavhrlConfig, layout_fields
 from navhrl.envs.layouts import Layout
 
-__all__ = ["ConfigError", "validate_config", "STAGE_NAMES"]
+__all__ = ["ConfigError", "validate_config"]
 
-STAGE_NAMES = ("all", "explore", "cells", "maps", "navigate", "report")
 _ABSENT = object()
 _DEFAULT_POINTS = {
     "start": Layout.__dataclass_fields__["start"].default,
@@ -82,10 +82,6 @@ def between(lo: float, hi: float, open_lo: bool = False) -> Rule:
     )
 
 
-def one_of(*choices: str) -> Rule:
-    return (lambda v: v in choices), f"one of {', '.join(repr(c) for c in choices)}"
-
-
 def optional(rule: Rule) -> Rule:
     test, text = rule
     return (lambda v: v is None or test(v)), f"null or {text}"
@@ -120,7 +116,6 @@ _LEVEL: dict[str, Rule] = {
 }
 
 RULES: dict[str, Rule] = {
-    "stage": one_of(*STAGE_NAMES),
     "threads": optional(at_least(1)),
     "env.step_size": positive(),
     "env.body_radius": positive(),
@@ -147,40 +142,28 @@ RULES: dict[str, Rule] = {
     "encoder.baseline_cells": at_least(1),
     "encoder.noise_var": non_negative(),
     "encoder.chunk_size": at_least(1),
-    "encoder.place_sequences": one_of("segment", "robot"),
-    "encoder.place_model": one_of("sfa", "pca", "ideal"),
-    "encoder.hd_pairs": one_of("consecutive", "all"),
     "map.nodes": _nodes("PC-GWR"),
     "map.hd_nodes": _nodes("HD-GWR"),
     "map.max_fits": at_least(1),
     "map.subsample": at_least(1),
-    "map.normalise": one_of("none", "zscore", "unit"),
-    "map.hd_frames": one_of("forward", "all"),
     "map.hd_projection": at_least(0),
     "map.gwr.h_T": positive(),
     "map.gwr.eps_b": between(0, 1, open_lo=True),
     "map.gwr.eps_n": between(0, 1, open_lo=True),
     "map.gwr.a_max": at_least(1),
     "map.gwr.max_epochs": at_least(1),
-    "map.gwr.activity": one_of("paper", "gaussian", "marsland"),
-    "agent.kind": one_of("hrl", "ddqn"),
     "agent.episodes": at_least(0),
     "agent.envs": at_least(1),
     "agent.gamma": between(0, 1, open_lo=True),
     "agent.option_steps": at_least(1),
     "agent.phase1_episodes": at_least(0),
     "agent.phase1_option_steps": at_least(1),
-    "agent.loss_function": one_of("l2", "smooth_l1", "l1"),
     "agent.max_grad_norm": optional(positive()),
     "agent.input_clip": optional(positive()),
     "agent.input_noise": non_negative(),
-    "agent.encoding": one_of("cache", "live"),
     "agent.cache_spacing": positive(),
     "agent.hindsight": at_least(0),
     "agent.action_repeat": at_least(1),
-    "agent.discount_unit": one_of("step", "decision"),
-    "agent.option_unit": one_of("step", "decision"),
-    "agent.node_change_per": one_of("step", "option"),
     "agent.eval_every": at_least(1),
     "agent.eval_episodes": at_least(1),
     "agent.validation_episodes": at_least(0),
@@ -191,7 +174,6 @@ RULES: dict[str, Rule] = {
     "agent.success_threshold": between(0, 1),
     "agent.table1_columns": at_least(1),
     **{f"agent.{lv}.{k}": rule for lv in ("high", "low") for k, rule in _LEVEL.items()},
-    "tracking.mode": one_of("offline", "online", "disabled"),
 }
 
 

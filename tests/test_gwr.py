@@ -263,7 +263,7 @@ def test_activity_matches_formula_and_threshold_radius(activity: str) -> None:
         "marsland": torch.exp(-d),
     }[activity]
     assert torch.allclose(gwr.activities(x), formula, rtol=1e-4, atol=1e-7)
-    assert gwr._activity_of(gwr.insertion_radius) == pytest.approx(0.4)
+    assert gwr.activity_at(gwr.insertion_radius) == pytest.approx(0.4)
     node, act = gwr(x, return_activities=True)
     assert torch.equal(node, act.argmax(-1)) and torch.equal(node, d.argmin(-1))
 

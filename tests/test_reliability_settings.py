@@ -3,12 +3,16 @@ what is allowed (issue 21)."""
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import subprocess
 import sys
 
 import pytest
 import torch
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
 
 from navhrl.cli import compose_config
 from navhrl.config import EnvConfig
@@ -54,12 +58,9 @@ BAD = [
     (["agent.eval_episodes=0"], "agent.eval_episodes=0", "an integer >= 1"),
     (["agent.gamma=0"], "agent.gamma=0.0", r"a number in \(0, 1\]"),
     (["agent.gamma=1.5"], "agent.gamma=1.5", r"a number in \(0, 1\]"),
-    (["agent.loss_function=foo"], "agent.loss_function='foo'", "one of 'l2', 'smooth_l1', 'l1'"),
-    (["encoder.place_model=cnn"], "encoder.place_model='cnn'", "one of 'sfa', 'pca'"),
     (["agent.low.batch_size=9000"], "agent.low.batch_size=9000", "at most agent.low.buffer_size"),
     (["map.nodes=1"], "map.nodes=1", r"an integer >= 2 \(the PC-GWR.s n_nodes must be >= 2, got 1"),
     (["env.body_radius=0"], "env.body_radius=0.0", "a number > 0"),
-    (["stage=train"], "stage='train'", "one of 'all', 'explore'"),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
     (["explore.turning_frames=3"], "explore.turning_frames=3", "at least 33 frames"),
     (["debug=smoke", "explore.forward_frames=5"], "explore.forward_frames=5", "at least 9 frames"),
@@ -83,6 +84,47 @@ def test_bad_setting_is_named_with_what_is_allowed(overrides, key, allowed) -> N
     cfg = compose_config(overrides)
     with pytest.raises(ConfigError, match=rf"^{key}.* is not allowed: .*{allowed}"):
         validate_config(cfg)
+
+
+CHOICES = [
+    (
+        "agent.loss_function=foo",
+        "agent.loss_function",
+        r"'foo', expected one of \[l2, smooth_l1, l1\]",
+    ),
+    (
+        "encoder.place_model=cnn",
+        "encoder.place_model",
+        r"'cnn', expected one of \[sfa, pca, ideal\]",
+    ),
+    ("stage=train", "stage", r"'train', expected one of \[all, explore, cells, maps, navigate"),
+    (
+        "agent.discount_unit=steps",
+        "agent.discount_unit",
+        r"'steps', expected one of \[step, decisio",
+    ),
+    (
+        "tracking.mode=offlne",
+        "tracking.mode",
+        r"'offlne', expected one of \[offline, online, disab",
+    ),
+]
+
+
+@pytest.mark.parametrize(("override", "key", "allowed"), CHOICES, ids=[c[0] for c in CHOICES])
+def test_a_value_outside_a_settings_choices_fails_composition(override, key, allowed) -> None:
+    with pytest.raises(ConfigCompositionException, match=re.escape(override)) as err:
+        compose_config([override])
+    cause = str(err.value.__cause__)
+    assert re.search(allowed, cause) and f"full_key: {key}" in cause
+
+
+def test_a_choice_compares_equal_to_its_string_and_hashes_like_it() -> None:
+    cfg = compose_config(["agent=ddqn"])
+    assert cfg.agent.kind == "ddqn" and {"ddqn": 1}[cfg.agent.kind] == 1
+    assert f"{cfg.agent.loss_function}" == "smooth_l1"
+    assert json.dumps(OmegaConf.to_container(cfg.agent))  # cache keys hash the plain strings
+    assert '"kind": "ddqn"' in json.dumps(OmegaConf.to_container(cfg.agent))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")

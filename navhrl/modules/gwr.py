@@ -75,8 +75,6 @@ Habituation = Literal["closed_form", "euler"]
 
 _NO_EDGE = -1  # age-matrix entry for "no edge" during fitting
 _CHUNK = 8192  # rows per distance block in batched lookups
-_COLLAPSED = 0.02  # fit_to_size: log-radius bracket width (2 %) at which the seed changes
-_REOPEN = 0.1  # ... and the half-width (10 % in radius) of the bracket searched with it
 
 
 def _remove_nodes(nodes: Tensor, n: int, weights: Tensor, ages: Tensor, firing: Tensor) -> int:
@@ -266,7 +264,8 @@ class GWR(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # ------------------------------------------------------------------ activity
-    def _activity_of(self, d: Tensor | float) -> Tensor | float:
+    def activity_at(self, d: Tensor | float) -> Tensor | float:
+        """The activity of a node at distance ``d`` from the input (step 4; see *Activity*)."""
         exp = torch.exp if isinstance(d, Tensor) else math.exp
         if self.activity == "paper":
             return exp(-d / (2.0 * self.delta**2))
@@ -447,14 +446,14 @@ class GWR(nn.Module):
 
     def activities(self, x: Tensor) -> Tensor:
         """Activities ``[..., n_nodes]`` of every node (the ``activity`` variant of step 4)."""
-        return self._activity_of(self.distances(x))
+        return self.activity_at(self.distances(x))
 
     def forward(self, x: Tensor, return_activities: bool = False) -> Tensor | tuple[Tensor, Tensor]:
         """Best-matching node ``[...]`` (int64) of inputs ``[..., D]``; optionally activities."""
         d = self.distances(x)
         node = d.argmin(-1)
         if return_activities:
-            return node, self._activity_of(d)
+            return node, self.activity_at(d)
         return node
 
     def quantisation_error(self, data: Tensor) -> float:
@@ -487,76 +486,12 @@ class GWR(nn.Module):
             ValueError: if no fit within ``max_fits`` has exactly ``n_nodes`` nodes; the message
                 names the closest sizes found below and above, with their ``a_T``.
         """
-        if "a_T" in kwargs:
-            raise TypeError("fit_to_size chooses a_T itself; do not pass a_T")
-        n_nodes = int(n_nodes)
-        _check(n_nodes >= 2, f"n_nodes must be >= 2, got {n_nodes}")
-        kwargs.setdefault("max_nodes", 2 * n_nodes + 10)
-        _check(
-            kwargs["max_nodes"] >= n_nodes,
-            f"max_nodes={kwargs['max_nodes']} is below the requested n_nodes={n_nodes}",
-        )
-        seed = int(kwargs.pop("seed", 0))
-        x = _as_data(data)
-        diameter = 2.0 * float((x - x.mean(0)).norm(dim=1).max())
-        _check(diameter > 0.0, "all samples are identical: no map with more than 2 nodes exists")
-        probe = cls(**kwargs)  # validates kwargs; maps radii to a_T
-        # Bracket on u = log(radius). At r >= diameter nothing is ever inserted (nodes stay in
-        # the data's convex hull), so the map keeps 2 nodes; 1e-3 diameter is assumed to give
-        # too many nodes (size unknown: None).
-        lo, hi = math.log(1e-3 * diameter), math.log(diameter)
-        n_lo: int | None = None
-        n_hi: int | None = 2
-        tried: list[tuple[int, float, int]] = []  # (size, a_T, seed)
-        for _ in range(max_fits):
-            u = _next_log_radius(lo, hi, n_lo, n_hi, n_nodes)
-            a_T = _threshold_at(probe, math.exp(u))
-            gwr = cls(**{**kwargs, "a_T": a_T, "seed": seed}).fit(x)
-            tried.append((gwr.n_nodes, a_T, seed))
-            if gwr.n_nodes == n_nodes:
-                gwr.search = tried
-                return gwr
-            if gwr.n_nodes > n_nodes:  # radius too small
-                lo, n_lo = u, gwr.n_nodes
-            else:
-                hi, n_hi = u, gwr.n_nodes
-            if hi - lo < _COLLAPSED:  # the size jumps over n_nodes here: reopen, next seed
-                seed += 1
-                lo, hi, n_lo, n_hi = u - _REOPEN, u + _REOPEN, None, None
-        raise _no_fit(tried, n_nodes, max_fits)
+        from navhrl.modules.gwr_size import fit_to_size
+
+        return fit_to_size(cls, data, n_nodes, max_fits=max_fits, **kwargs)
 
 
 # ---------------------------------------------------------------------- utilities
-def _threshold_at(probe: GWR, radius: float) -> float:
-    """The insertion threshold ``a_T`` whose activity is reached at ``radius`` (in (0, 1))."""
-    a_T = float(probe._activity_of(radius))  # float64: exact far into the tails
-    if not 0.0 < a_T < 1.0:
-        raise ValueError(
-            f"insertion radius {radius:.4g} needs a_T = {a_T} outside (0, 1) with "
-            f"activity={probe.activity!r}, delta={probe.delta}: rescale the data or "
-            "use activity='paper' with a delta of the order of sqrt(data diameter)"
-        )
-    return a_T
-
-
-def _no_fit(tried: list[tuple[int, float, int]], n_nodes: int, max_fits: int) -> ValueError:
-    """The error of a size search that failed, naming the closest sizes below and above."""
-    below = [t for t in tried if t[0] < n_nodes]
-    above = [t for t in tried if t[0] > n_nodes]
-    closest = []
-    if below:
-        s = max(below, key=lambda t: t[0])
-        closest.append(f"{s[0]} nodes (a_T={s[1]:.6g}, seed={s[2]})")
-    if above:
-        s = min(above, key=lambda t: t[0])
-        closest.append(f"{s[0]} nodes (a_T={s[1]:.6g}, seed={s[2]})")
-    return ValueError(
-        f"could not grow a GWR with exactly {n_nodes} nodes in {max_fits} fits; closest "
-        f"sizes found: {', '.join(closest)}. Try more max_fits, more max_epochs or a "
-        "different seed"
-    )
-
-
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ValueError(message)
@@ -600,20 +535,3 @@ def _cdist(x: Tensor, w: Tensor) -> Tensor:
 def _quantisation_error(x: Tensor, weights: Tensor) -> float:
     total = sum(float(_cdist(chunk, weights).min(1).values.sum()) for chunk in x.split(_CHUNK))
     return total / x.shape[0]
-
-
-def _next_log_radius(lo: float, hi: float, n_lo: int | None, n_hi: int | None, n: int) -> float:
-    """Next trial log-radius in ``(lo, hi)`` for target size ``n``.
-
-    Both end sizes known: log-log interpolation, kept within the middle half of the bracket.
-    One end known: extrapolation with ``size ~ radius^-2`` (a 2-D sheet), at most half-way.
-    """
-    mid = 0.5 * (lo + hi)
-    if n_lo is not None and n_hi is not None and n_lo > n_hi:
-        frac = (math.log(n_lo) - math.log(n)) / (math.log(n_lo) - math.log(n_hi))
-        return lo + min(max(frac, 0.25), 0.75) * (hi - lo)
-    if n_hi is not None:
-        return max(hi - 0.5 * math.log(n / n_hi), mid)
-    if n_lo is not None:
-        return min(lo + 0.5 * math.log(n_lo / n), mid)
-    return mid
