@@ -25,11 +25,13 @@ reached the target. With ``target_subgoal`` it learns the target's node from exp
 node it was in whenever it got there (:attr:`target_node`); the true pose that the env reports
 for analysis (``pose``, Figure 10's trajectory) never reaches a network or the option logic.
 
-Every ``eval_every`` finished training episodes (and before training) :meth:`evaluate` runs the
-greedy policy (epsilon 0 at both levels) from the fixed start in a separate env and appends a row
-to :attr:`history`; every ``checkpoint_every`` episodes :meth:`save` writes everything needed to
-continue the same run: networks, target networks, optimisers, replay memories, epsilon and
-counters, the in-flight episodes and options, the env state and the random generators.
+Every ``eval_every`` finished training episodes (and before training) :meth:`evaluate`
+(:mod:`navhrl.trainers.greedy_evaluation`) runs the greedy policy (epsilon 0 at both levels) from
+the fixed start in a separate env and appends a row to :attr:`history`; every
+``checkpoint_every`` episodes :meth:`save` (:mod:`navhrl.trainers.trainer_state`) writes
+everything needed to continue the same run: networks, target networks, optimisers, replay
+memories, epsilon and counters, the in-flight episodes and options, the env state and the random
+generators.
 """
 
 from __future__ import annotations
@@ -48,23 +50,17 @@ from tqdm.auto import tqdm
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
-from navhrl.state_io import load_tree, save_tree
 from navhrl.trainers.action_repeat import ActionRepeat
 from navhrl.trainers.agent_step import AgentStep
 from navhrl.trainers.best_policy import BestPolicy
-from navhrl.trainers.evaluation import (
-    EpisodeTally,
-    count_options,
-    new_option_counts,
-    option_statistics,
-    success_ratio,
-)
+from navhrl.trainers.evaluation import count_options, new_option_counts
+from navhrl.trainers.greedy_evaluation import GreedyEvaluation
 from navhrl.trainers.hindsight import RecentSteps, relabel_decisions
 from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.no_reverse import LastMoves, allowed_after
 from navhrl.trainers.options import OptionTracker, Rewards
 from navhrl.trainers.subgoals import SubgoalRules
-from navhrl.trainers.trainer_state import load_trainer_state, trainer_state
+from navhrl.trainers.trainer_state import TrainerCheckpoints
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
 
@@ -74,9 +70,6 @@ log = logging.getLogger(__name__)
 #: ``pc_node``, ``collided`` and ``pose`` (a ``TransformedEnv`` of :class:`NavigationEnv` with
 #: the encoder and map transforms, or with the pose-grid cache in the encoder's place).
 EnvFactory = Callable[[int, str, int], EnvBase]
-
-#: the per-robot entries of a step's ``info`` that the option statistics read
-_PER_ROBOT = ("option_end", "goal", "start", "reached")
 
 
 def latest_checkpoint(folder: str | Path) -> Path | None:
@@ -134,7 +127,7 @@ def _learner(
     )
 
 
-class NavigationTrainer:
+class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
     """Train and evaluate a navigation agent (hierarchical or flat) on place-cell states.
 
     Args:
@@ -512,160 +505,3 @@ class NavigationTrainer:
         if checkpoint_dir is not None:
             self.save(checkpoint_dir)
         return self.history
-
-    def _evaluate_and_record(self, on_eval, bar) -> None:
-        row = self.evaluate()
-        row.update(self._training_statistics())
-        if self.validation_env is not None:
-            row.update(self._validate())
-        self.history.append(row)
-        if self.hierarchical and self.node_cells is not None:
-            self.subgoal_table.append({"episode": self.episodes, "subgoals": self.subgoals()})
-        self.next_eval = self.episodes - self.episodes % self.cfg.eval_every + self.cfg.eval_every
-        if bar is not None:
-            bar.set_postfix(
-                reward=f"{row['reward']:.2f}",
-                success=f"{row['success']:.2f}",
-                eps=f"{row['eps_low']:.2f}",
-            )
-        if on_eval is not None:
-            on_eval(row)
-
-    # ------------------------------------------------------------------ evaluation
-    def _validate(self) -> dict[str, float]:
-        """Greedy episodes from the validation starts; offer the policy to :attr:`best`."""
-        kept = (self.last_trajectory, self.last_episodes)
-        val = self.evaluate(self.validation_env, seed=self.validation_seed)
-        self.last_trajectory, self.last_episodes = kept
-        self.best.offer(
-            self.episodes, val["success"], val["reward"], self._policy_nets(), self.goal_visits
-        )
-        return {"val_success": val["success"], "val_reward": val["reward"]}
-
-    @torch.no_grad()
-    def evaluate(
-        self, env: EnvBase | None = None, seed: int | None = None, once_per_start: bool = True
-    ) -> dict[str, Any]:
-        """Greedy episodes, one per robot of ``env`` (default: the evaluation env, the fixed
-        start, the same start headings at every evaluation; another env, e.g. the live chain or
-        random starts, gives the same figures for its starts, seeded by ``seed``): mean
-        extrinsic reward, success rate, mean length; robot 0's trajectory is kept in
-        :attr:`last_trajectory` (poses, nodes, subgoals), every episode's start pose, success,
-        length, collisions, positions (``paths [n, T + 1, 2]``) and discounted returns in
-        :attr:`last_episodes`.
-
-        The greedy policy, the env and the chain are deterministic, so robots that start from
-        the same pose run the same episode: with ``once_per_start`` only the first of them
-        steps and the others get its episode (from the fixed start with compass headings, at
-        most 8 robots step). On the live chain "the same" holds up to the encoder's float
-        rounding, which on some CPUs depends on how many frames it encodes at once."""
-        start = time.perf_counter()
-        env = self.eval_env if env is None else env
-        n = int(env.batch_size[0])
-        env.set_seed(self.cfg.seed + 10_000 if seed is None else int(seed))
-        obs = env.reset()
-        tracker = OptionTracker(
-            n, self.n_cells, self.cfg.gamma, self.device, self.smdp, self.per_decision
-        )
-        repeat, moves = self._action_repeat(n), self._last_moves(n)
-        tally = EpisodeTally(
-            obs["pose"], obs["pc_node"], self.cfg.gamma, self.per_decision, once_per_start
-        )
-        options = new_option_counts()
-        while tally.running:
-            active = tally.active
-            info, obs = self._step(env, obs, tracker, False, repeat, active.clone(), moves)
-            if moves is not None:
-                moves.record(info["action"], info["done"])
-            if self.hierarchical:
-                per_robot = {k: v[active] for k, v in info.items() if k in _PER_ROBOT}
-                count_options(per_robot, options, tally.copies[active])
-            tally.add(info, info["decision_end"] if repeat is not None else None)
-        self.last_trajectory = tally.trajectory
-        self.last_episodes = tally.episodes()
-        self.timings["eval"] += time.perf_counter() - start
-        return {
-            "episode": self.episodes,
-            "env_steps": self.env_steps,
-            **tally.summary(),
-            **self._learning_statistics(),
-            **option_statistics("eval", options),
-        }
-
-    def _learning_statistics(self) -> dict[str, float]:
-        """Epsilon and last loss of each level, and the mean return of the last 100 training
-        episodes (NaN where there is none)."""
-        recent = self.train_returns[-100:]
-        return {
-            "eps_low": self.low.epsilon,
-            "eps_high": self.high.epsilon if self.hierarchical else float("nan"),
-            "train_return": sum(recent) / len(recent) if recent else float("nan"),
-            "loss_low": self.low.last_loss,
-            "loss_high": self.high.last_loss if self.hierarchical else float("nan"),
-        }
-
-    def _training_statistics(self) -> dict[str, Any]:
-        """The training episodes from random starts since the previous evaluation (NaN before
-        the first): how many ended, the fraction that reached the target, and their option
-        statistics; the counters start again."""
-        ended = self._episodes_ended
-        row = {
-            "train_episodes": ended["ended"],
-            "train_success": success_ratio(ended["at_target"], ended["ended"]),
-            **option_statistics("train", self._options),
-        }
-        self._episodes_ended = dict.fromkeys(ended, 0)
-        self._options = new_option_counts()
-        return row
-
-    @torch.no_grad()
-    def subgoals(self) -> list[int]:
-        """H_DQN's greedy subgoal at each PC-GWR node, read at the node's typical place cells
-        (``node_cells``; Table 1); ``-1`` for a node without them (NaN)."""
-        if not self.hierarchical or self.node_cells is None:
-            return []
-        known = ~self.node_cells.isnan().any(-1)
-        q = self.high.qnet(torch.nan_to_num(self.node_cells))
-        if self.mask_current_node:  # node k's typical cells are a state in node k
-            nodes = torch.arange(self.n_nodes, device=q.device)
-            q = q.masked_fill(~self.subgoal_rules.mask(nodes), -torch.inf)
-        return torch.where(known, q.argmax(-1), -1).tolist()
-
-    # ------------------------------------------------------------------ checkpoints
-    def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue the run (:func:`.trainer_state.trainer_state`); the
-        replay memories are saved beside it (:meth:`save`)."""
-        return trainer_state(self)
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        load_trainer_state(self, state)
-
-    def save(self, folder: str | Path, keep: int = 2) -> Path:
-        """Write a checkpoint ``folder/ep-<episodes>/`` (state + replay memories, each file's
-        size and digest in its manifest), then point ``folder/latest.json`` at it; older
-        checkpoints beyond ``keep`` are removed (:func:`navhrl.checkpoints.write_checkpoint`)."""
-        from navhrl.checkpoints import STATE, write_checkpoint
-
-        start = time.perf_counter()
-
-        def write(path: Path) -> None:
-            self.low.save_buffer(path / "buffer_low.safetensors")
-            if self.hierarchical:
-                self.high.save_buffer(path / "buffer_high.safetensors")
-            save_tree(path / STATE, self.state_dict())
-
-        path = write_checkpoint(folder, self.episodes, write, keep)
-        self.timings["checkpoint"] += time.perf_counter() - start
-        return path
-
-    def load(self, path: str | Path) -> NavigationTrainer:
-        """Restore a checkpoint folder written by :meth:`save`, every file verified first."""
-        from navhrl.checkpoints import STATE, verify_checkpoint
-
-        path = verify_checkpoint(path)
-        self.load_state_dict(load_tree(path / STATE))
-        self.low.load_buffer(path / "buffer_low.safetensors")
-        if self.hierarchical:
-            self.high.load_buffer(path / "buffer_high.safetensors")
-        log.info("resumed from %s (%d episodes)", path, self.episodes)
-        return self

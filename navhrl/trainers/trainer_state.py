@@ -5,21 +5,36 @@ optimisers, epsilon and counters (each level's :class:`DoubleDQN` state), the in
 repeated moves, last moves and recent steps of every robot, the env's poses and generator, the
 current observation, the learned target node, the best validated policy, the records (learning
 curve, Table 1, the last trajectory, the training returns, timings) and the global random
-generators. The replay memories are saved beside it by the learners.
+generators. The replay memories are saved beside it by the learners; :class:`TrainerCheckpoints`
+writes both as one verified checkpoint folder and restores it.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+import logging
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Self
 
 import torch
 from tensordict import TensorDict
 from torchrl.envs import EnvBase
 
+from navhrl.state_io import load_tree, save_tree
+
 if TYPE_CHECKING:
     from navhrl.trainers.navigation import NavigationTrainer
 
-__all__ = ["AGENT_KEYS", "OBS_KEYS", "RECORD_KEYS", "load_trainer_state", "trainer_state"]
+__all__ = [
+    "AGENT_KEYS",
+    "OBS_KEYS",
+    "RECORD_KEYS",
+    "TrainerCheckpoints",
+    "load_trainer_state",
+    "trainer_state",
+]
+
+log = logging.getLogger(__name__)
 
 #: what the agent reads of an observation: the place cells, their node, the collision flag
 AGENT_KEYS = ("place_cells", "pc_node", "collided")
@@ -150,3 +165,46 @@ def _load_records(t: NavigationTrainer, state: dict[str, Any]) -> None:
     t.last_trajectory = {k: list(v) for k, v in state["last_trajectory"].items()}
     t.train_returns = list(state["train_returns"])
     t.timings = dict(state["timings"])
+
+
+class TrainerCheckpoints:
+    """Checkpoints of a :class:`navhrl.trainers.navigation.NavigationTrainer` (mixed into it):
+    its state (:func:`trainer_state`) and replay memories, written and verified as a folder."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue the run (:func:`.trainer_state.trainer_state`); the
+        replay memories are saved beside it (:meth:`save`)."""
+        return trainer_state(self)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_trainer_state(self, state)
+
+    def save(self, folder: str | Path, keep: int = 2) -> Path:
+        """Write a checkpoint ``folder/ep-<episodes>/`` (state + replay memories, each file's
+        size and digest in its manifest), then point ``folder/latest.json`` at it; older
+        checkpoints beyond ``keep`` are removed (:func:`navhrl.checkpoints.write_checkpoint`)."""
+        from navhrl.checkpoints import STATE, write_checkpoint
+
+        start = time.perf_counter()
+
+        def write(path: Path) -> None:
+            self.low.save_buffer(path / "buffer_low.safetensors")
+            if self.hierarchical:
+                self.high.save_buffer(path / "buffer_high.safetensors")
+            save_tree(path / STATE, self.state_dict())
+
+        path = write_checkpoint(folder, self.episodes, write, keep)
+        self.timings["checkpoint"] += time.perf_counter() - start
+        return path
+
+    def load(self, path: str | Path) -> Self:
+        """Restore a checkpoint folder written by :meth:`save`, every file verified first."""
+        from navhrl.checkpoints import STATE, verify_checkpoint
+
+        path = verify_checkpoint(path)
+        self.load_state_dict(load_tree(path / STATE))
+        self.low.load_buffer(path / "buffer_low.safetensors")
+        if self.hierarchical:
+            self.high.load_buffer(path / "buffer_high.safetensors")
+        log.info("resumed from %s (%d episodes)", path, self.episodes)
+        return self
