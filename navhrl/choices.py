@@ -2,7 +2,8 @@
 
 Each is a :class:`enum.StrEnum`: Hydra rejects any other value when it composes the config, with
 an error that names the key, the value and the choices, and a member compares and hashes equal to
-its string (``cfg.agent.kind == "hrl"``), so code and cache keys read them as plain strings.
+its string (``cfg.agent.kind == "hrl"``), so code and cache keys read them as plain strings; only
+``repr()`` differs (``<AgentKind.hrl: 'hrl'>``): messages format them with ``{x}``, not ``{x!r}``.
 """
 
 from __future__ import annotations

@@ -94,7 +94,7 @@ def test_hd_projection_refits_only_the_hd_gwr(tmp_path) -> None:
     assert torch.equal(maps["pc_gwr"].gwr.weights, plain_maps["pc_gwr"].gwr.weights)
     assert hd(data["hd_cells"]).shape == (len(data["hd_cells"]),)
     for bad, match in (
-        (["map.hd_projection=2", "map.hd_frames=forward"], "needs the turning frames"),
+        (["map.hd_projection=2", "map.hd_frames=forward"], "turning frames.*got 'forward'"),
         (["map.hd_projection=-1"], "must be >= 0"),
         (["map.hd_projection=7"], "exceeds the 6 HD cells"),
     ):

@@ -3,19 +3,32 @@ what is allowed (issue 21)."""
 
 from __future__ import annotations
 
-import json
+import dataclasses
+import enum
 import os
 import re
 import subprocess
 import sys
+import typing
+from collections.abc import Iterator
 
 import pytest
 import torch
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+from navhrl import choices
 from navhrl.cli import compose_config
-from navhrl.config import EnvConfig
+from navhrl.config import EnvConfig, NavhrlConfig
+from navhrl.losses.ddqn import DISTANCES
+from navhrl.modules.gwr import Activity
+from navhrl.modules.sfa import PAIRS
+from navhrl.modules.topological_map import NORMALISATIONS
+from navhrl.pipeline import STAGES
+from navhrl.stages.cells import SEQUENCE_KEYS
+from navhrl.stages.common import cache_key
+from navhrl.stages.maps import HD_FRAMES
+from navhrl.tracking import MODES
 from navhrl.validation import ConfigError, validate_config
 
 
@@ -86,45 +99,67 @@ def test_bad_setting_is_named_with_what_is_allowed(overrides, key, allowed) -> N
         validate_config(cfg)
 
 
-CHOICES = [
-    (
-        "agent.loss_function=foo",
+def _choice_keys(schema: type = NavhrlConfig, prefix: str = "") -> Iterator[tuple[str, type]]:
+    """Every setting of the schema typed by an enum, as ``(dotted key, enum)``."""
+    for f in dataclasses.fields(schema):
+        kind = typing.get_type_hints(schema)[f.name]
+        if isinstance(kind, type) and issubclass(kind, enum.Enum):
+            yield prefix + f.name, kind
+        elif dataclasses.is_dataclass(kind):
+            yield from _choice_keys(kind, f"{prefix}{f.name}.")
+
+
+CHOICE_KEYS = sorted(_choice_keys())
+
+
+def test_every_fixed_choice_is_an_enum_of_the_schema() -> None:
+    keys = {k for k, _ in CHOICE_KEYS}
+    assert {
+        "stage",
+        "agent.kind",
         "agent.loss_function",
-        r"'foo', expected one of \[l2, smooth_l1, l1\]",
-    ),
-    (
-        "encoder.place_model=cnn",
-        "encoder.place_model",
-        r"'cnn', expected one of \[sfa, pca, ideal\]",
-    ),
-    ("stage=train", "stage", r"'train', expected one of \[all, explore, cells, maps, navigate"),
-    (
-        "agent.discount_unit=steps",
-        "agent.discount_unit",
-        r"'steps', expected one of \[step, decisio",
-    ),
-    (
-        "tracking.mode=offlne",
+        "map.gwr.activity",
         "tracking.mode",
-        r"'offlne', expected one of \[offline, online, disab",
-    ),
-]
+    } <= keys
+    assert {kind.__name__ for _, kind in CHOICE_KEYS} == set(choices.__all__)  # each one used
+    for _, kind in CHOICE_KEYS:  # OmegaConf reads a YAML string by name, code compares values
+        assert all(m.name == m.value for m in kind)
 
 
-@pytest.mark.parametrize(("override", "key", "allowed"), CHOICES, ids=[c[0] for c in CHOICES])
-def test_a_value_outside_a_settings_choices_fails_composition(override, key, allowed) -> None:
+@pytest.mark.parametrize(("key", "kind"), CHOICE_KEYS, ids=[k for k, _ in CHOICE_KEYS])
+def test_a_value_outside_a_settings_choices_fails_composition(key, kind) -> None:
+    override = f"{key}=bogus"
     with pytest.raises(ConfigCompositionException, match=re.escape(override)) as err:
         compose_config([override])
     cause = str(err.value.__cause__)
-    assert re.search(allowed, cause) and f"full_key: {key}" in cause
+    expected = ", ".join(m.value for m in kind)
+    assert f"Invalid value 'bogus', expected one of [{expected}]" in cause
+    assert f"full_key: {key}" in cause
 
 
-def test_a_choice_compares_equal_to_its_string_and_hashes_like_it() -> None:
-    cfg = compose_config(["agent=ddqn"])
-    assert cfg.agent.kind == "ddqn" and {"ddqn": 1}[cfg.agent.kind] == 1
-    assert f"{cfg.agent.loss_function}" == "smooth_l1"
-    assert json.dumps(OmegaConf.to_container(cfg.agent))  # cache keys hash the plain strings
-    assert '"kind": "ddqn"' in json.dumps(OmegaConf.to_container(cfg.agent))
+def test_the_choices_are_the_values_the_code_accepts() -> None:
+    """Each enum lists what the module behind it accepts, so no value passes composition and
+    then fails mid-pipeline."""
+    assert set(choices.LossFunction) == set(DISTANCES)
+    assert set(choices.TrackingMode) == set(MODES)
+    assert set(choices.Stage) == set(STAGES)
+    assert set(choices.MapNormalise) == set(NORMALISATIONS)
+    assert set(choices.HdFrames) == set(HD_FRAMES)
+    assert set(choices.PlaceSequences) == set(SEQUENCE_KEYS)
+    assert set(choices.HdPairs) == set(PAIRS)
+    assert set(choices.GWRActivity) == set(typing.get_args(Activity))
+
+
+@pytest.mark.parametrize(
+    "overrides", [[], ["agent=ddqn"], ["experiment=paper", "encoder.place_model=pca"]]
+)
+def test_cache_keys_read_the_choices_as_plain_strings(overrides) -> None:
+    cfg = compose_config(overrides)
+    assert cfg.agent.kind in ("hrl", "ddqn") and {"hrl": 0, "ddqn": 1}[cfg.agent.kind] >= 0
+    plain = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True, enum_to_str=True))
+    assert isinstance(plain.agent.kind, str) and not isinstance(plain.agent.kind, enum.Enum)
+    for group in ("world", "camera", "explore", "encoder", "map", "env", "agent"):
+        assert cache_key(cfg, group) == cache_key(plain, group), group
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")

@@ -205,6 +205,9 @@ class GWR(nn.Module):
     # ------------------------------------------------------------------ configuration
     def _set_config(self, cfg: dict[str, Any]) -> None:
         c = {k: cfg[k] for k in self._CONFIG_KEYS}
+        for key in ("activity", "habituation"):  # a config's StrEnum member: its plain string
+            if isinstance(c[key], str):
+                c[key] = str(c[key])
         _check(0.0 < c["a_T"] < 1.0, f"a_T must lie in (0, 1), got {c['a_T']}")
         _check(c["h_T"] > 0.0, f"h_T must be > 0, got {c['h_T']}")
         _check(

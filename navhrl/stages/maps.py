@@ -155,7 +155,7 @@ def hd_projection(cfg: DictConfig, n_frames: int) -> Callable[[torch.Tensor], to
     if cfg.map.hd_frames != "all":
         raise ValueError(
             f"map.hd_projection={dims} needs the turning frames: map.hd_frames=all, "
-            f"got {cfg.map.hd_frames!r}"
+            f"got '{cfg.map.hd_frames}'"
         )
 
     def directions(z: torch.Tensor) -> torch.Tensor:  # called only when the HD-GWR is fitted

@@ -50,7 +50,7 @@ def base_env(env: EnvBase) -> EnvBase:
 
 def _agent(trainer: NavigationTrainer) -> dict[str, Any]:
     return {
-        "kind": trainer.cfg.kind,
+        "kind": str(trainer.cfg.kind),
         "envs": trainer.cfg.envs,
         "n_cells": trainer.n_cells,
         "n_nodes": trainer.n_nodes,
@@ -172,7 +172,7 @@ class TrainerCheckpoints:
     its state (:func:`trainer_state`) and replay memories, written and verified as a folder."""
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue the run (:func:`.trainer_state.trainer_state`); the
+        """Everything needed to continue the run (:func:`trainer_state`); the
         replay memories are saved beside it (:meth:`save`)."""
         return trainer_state(self)
 
