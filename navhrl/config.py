@@ -69,7 +69,7 @@ class ExploreConfig:
 
     turning_frames: int = 8000
     forward_frames: int = 10000
-    random_walk_frames: int = 0
+    random_walk_frames: int = 8000
     robots: int = 64
     seed: int = 0
     speed: float = 0.4
@@ -118,16 +118,26 @@ class EnvConfig:
 class AnalysisConfig:
     spacing: float = 2.0
     headings: int = 36
-    clearance: float = 2.0
+    clearance: float = "${explore.wall_offset}"  # as far from the walls as the explorer kept
     cells_shown: int = 9
+
+
+#: RatLab's three-layer network over the 320 x 40 panorama (Figure 1; conf/encoder/ratlab.yaml)
+RATLAB_LAYERS = (
+    {"grid": [63, 9], "field": [10, 8], "stride": [5, 4], "sfa_dim": 32, "output_dim": 32},
+    {"grid": [8, 2], "field": [14, 6], "stride": [7, 3], "sfa_dim": 32, "output_dim": 32},
+    {"grid": [1, 1], "field": [8, 2], "sfa_dim": 32},
+)
 
 
 @dataclass
 class EncoderConfig:
-    layers: Any = None
+    layers: Any = field(default_factory=lambda: [dict(layer) for layer in RATLAB_LAYERS])
     noise_var: float = 0.05
     use_ica: bool = True
-    ica: Any = None
+    ica: Any = field(
+        default_factory=lambda: {"nonlinearity": "logcosh", "max_iter": 1000, "tol": 1e-4}
+    )
     rank_tol: float = 1e-8
     chunk_size: int = 64
     place_cells: int = 30

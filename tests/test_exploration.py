@@ -68,7 +68,11 @@ def test_same_seed_same_dataset(renderer, splits) -> None:
     for name in splits:
         assert torch.equal(again[name]["pixels"], splits[name]["pixels"])
     other = collect_exploration(
-        renderer, ExplorationSpec(turning_frames=20, forward_frames=0, robots=4, seed=1), False
+        renderer,
+        ExplorationSpec(
+            turning_frames=20, forward_frames=0, random_walk_frames=0, robots=4, seed=1
+        ),
+        False,
     )
     assert not torch.equal(other["turning"]["pixels"], splits["turning"]["pixels"][:20])
 
@@ -98,7 +102,7 @@ def test_bad_spec_values() -> None:
     with pytest.raises(ValueError, match="turning_frames must be >= 0, got -1"):
         ExplorationSpec(turning_frames=-1)
     with pytest.raises(ValueError, match="at least one frame"):
-        ExplorationSpec(turning_frames=0, forward_frames=0)
+        ExplorationSpec(turning_frames=0, forward_frames=0, random_walk_frames=0)
 
 
 def test_training_sequences_cut_by_segment_or_robot(splits) -> None:

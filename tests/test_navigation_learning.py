@@ -53,7 +53,9 @@ def corridor_setup():
     try:
         world = World(CORRIDOR)
         renderer = PanoramaRenderer(world)
-        spec = ExplorationSpec(turning_frames=1000, forward_frames=0, robots=16, wall_offset=1.0)
+        spec = ExplorationSpec(
+            turning_frames=1000, forward_frames=0, random_walk_frames=0, robots=16, wall_offset=1.0
+        )
         frames = collect_exploration(renderer, spec)["turning"]
         _, counts = torch.unique_consecutive(frames["segment"], return_counts=True)
         seqs = [s for s in torch.split(frames["pixels"], counts.tolist()) if len(s) >= 2]

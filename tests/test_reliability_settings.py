@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 from navhrl import choices
 from navhrl.cli import compose_config
 from navhrl.config import EnvConfig, NavhrlConfig
+from navhrl.envs.layouts import LAYOUTS
 from navhrl.losses.ddqn import DISTANCES
 from navhrl.modules.gwr import Activity
 from navhrl.modules.sfa import PAIRS
@@ -160,6 +161,28 @@ def test_cache_keys_read_the_choices_as_plain_strings(overrides) -> None:
     assert isinstance(plain.agent.kind, str) and not isinstance(plain.agent.kind, enum.Enum)
     for group in ("world", "camera", "explore", "encoder", "map", "env", "agent"):
         assert cache_key(cfg, group) == cache_key(plain, group), group
+
+
+def _floats(value) -> list:
+    return [_floats(v) for v in value] if isinstance(value, list | tuple) else float(value)
+
+
+def test_the_config_files_restate_the_schemas_defaults() -> None:
+    """One source for every default: the schema (navhrl/config.py). The group files under conf/
+    repeat its values with their comments, and at the paper's sizes (``experiment=paper``: the
+    group files alone) they compose to exactly the schema's defaults; the world's geometry is its
+    layout's (navhrl/envs/layouts.py)."""
+    cfg = compose_config(["experiment=paper"])
+    for group, kind in typing.get_type_hints(NavhrlConfig).items():
+        if not dataclasses.is_dataclass(kind):
+            assert cfg[group] == NavhrlConfig.__dataclass_fields__[group].default, group
+        elif group != "world":
+            schema = OmegaConf.create({"explore": cfg.explore, group: OmegaConf.structured(kind)})
+            want = OmegaConf.to_container(schema, resolve=True, enum_to_str=True)[group]
+            assert OmegaConf.to_container(cfg[group], resolve=True, enum_to_str=True) == want, group
+    layout = LAYOUTS[cfg.world.layout]
+    for key in ("boundary", "walls", "boxes", "start", "target"):
+        assert _floats(OmegaConf.to_container(cfg.world)[key]) == _floats(getattr(layout, key))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
