@@ -8,7 +8,8 @@ import math
 import pytest
 import torch
 
-from navhrl.modules.gwr import _NO_EDGE, GWR, _remove_nodes
+from navhrl.modules.gwr import GWR
+from navhrl.modules.gwr_steps import NO_EDGE, remove_nodes
 
 # ---------------------------------------------------------------------- data and graph utilities
 
@@ -162,7 +163,7 @@ def _graph(weights: list[list[float]], firing: list[float], cap: int = 8):
     w[:n] = torch.tensor(weights, dtype=torch.float64)
     h = torch.zeros(cap, dtype=torch.float64)
     h[:n] = torch.tensor(firing, dtype=torch.float64)
-    ages = torch.full((cap, cap), _NO_EDGE, dtype=torch.int64)
+    ages = torch.full((cap, cap), NO_EDGE, dtype=torch.int64)
     return w, ages, h
 
 
@@ -175,7 +176,7 @@ def test_insertion_then_adaptation_by_hand() -> None:
     n, inserted, removed = gwr._epoch(x[:1], w, ages, h, 2)  # far input: insert
     assert (n, inserted, removed) == (3, 1, 0)
     assert w[2].tolist() == [0.0, 1.5]  # (w_b + x) / 2
-    assert ages[0, 1] == _NO_EDGE and ages[0, 2] == 1 and ages[1, 2] == 0  # b-t -> b-r, r-t
+    assert ages[0, 1] == NO_EDGE and ages[0, 2] == 1 and ages[1, 2] == 0  # b-t -> b-r, r-t
     assert (ages[:3, :3] == ages[:3, :3].T).all()
     h_r = h_star + (1.0 - h_star) * k_n  # r is a neighbour of b at step 7
     assert h[:3].tolist() == pytest.approx([h_star + (0.05 - h_star) * k_b, 0.05, h_r])
@@ -203,7 +204,7 @@ def test_old_edges_and_isolated_nodes_are_removed_in_the_loop() -> None:
     assert w[1, 0].item() == pytest.approx(1.0 - 0.01 * 0.9 * 0.9)
     assert ages[0, 1] == 1 and ages[1, 0] == 1
     assert h[1].item() < 0.9 and h[2].item() == 0.0
-    assert (ages[2] == _NO_EDGE).all() and (ages[:, 2] == _NO_EDGE).all()
+    assert (ages[2] == NO_EDGE).all() and (ages[:, 2] == NO_EDGE).all()
 
 
 @pytest.mark.parametrize("removed", [[3], [0], [9], [0, 5, 9], [1, 2, 3, 4]])
@@ -214,23 +215,23 @@ def test_remove_nodes_keeps_edges_on_the_same_nodes(removed: list[int]) -> None:
     weights[:n] = torch.randn(n, 3, generator=g)
     firing = torch.zeros(cap)
     firing[:n] = torch.rand(n, generator=g)
-    ages = torch.full((cap, cap), _NO_EDGE, dtype=torch.int64)
+    ages = torch.full((cap, cap), NO_EDGE, dtype=torch.int64)
     upper = torch.triu(torch.rand(n, n, generator=g) < 0.4, diagonal=1)
     age = torch.randint(0, 50, (n, n), generator=g)
-    ages[:n, :n] = torch.where(upper | upper.T, torch.triu(age) + torch.triu(age, 1).T, _NO_EDGE)
+    ages[:n, :n] = torch.where(upper | upper.T, torch.triu(age) + torch.triu(age, 1).T, NO_EDGE)
 
     gone = {tuple(weights[k].tolist()) for k in removed}
     before = {e: a for e, a in _edge_pairs(weights[:n], ages[:n, :n]).items() if not e & gone}
     node_firing = {tuple(weights[i].tolist()): firing[i].item() for i in range(n)}
     order = [tuple(weights[i].tolist()) for i in range(n) if i not in removed]
 
-    m = _remove_nodes(torch.tensor(removed), n, weights, ages, firing)
+    m = remove_nodes(torch.tensor(removed), n, weights, ages, firing)
 
     assert m == n - len(removed)
     assert [tuple(weights[i].tolist()) for i in range(m)] == order  # survivors keep their order
     assert _edge_pairs(weights[:m], ages[:m, :m]) == before  # same end points, same ages
     assert all(firing[i].item() == node_firing[tuple(weights[i].tolist())] for i in range(m))
-    assert (ages[m:] == _NO_EDGE).all() and (ages[:, m:] == _NO_EDGE).all()
+    assert (ages[m:] == NO_EDGE).all() and (ages[:, m:] == NO_EDGE).all()
     assert (weights[m:] == 0).all() and (firing[m:] == 0).all()
 
 

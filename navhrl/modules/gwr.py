@@ -52,11 +52,10 @@ by at most ``tol`` relative to the previous epoch. At ``max_nodes`` insertion is
 winner adapts instead).
 
 Graph storage. During fitting, weights, firing counters and an ``int64`` age matrix (``-1`` = no
-edge) are preallocated for ``max_nodes`` nodes; live nodes always occupy rows ``0..n-1``. Deleting
-nodes compacts every array with one index list (:func:`_remove_nodes`), so weights, edges, ages
-and counters stay aligned and the surviving nodes keep their relative order. After :meth:`fit`
-the map is frozen in registered buffers (``weights``, ``adjacency``, ``ages``, ``firing``,
-``node_count``, ``fitted``); the constants travel in the state dict's extra state, so
+edge) are preallocated for ``max_nodes`` nodes (:mod:`navhrl.modules.gwr_steps` grows them, one
+pass of steps 2-8 at a time). After :meth:`fit` the map is frozen in registered buffers
+(``weights``, ``adjacency``, ``ages``, ``firing``, ``node_count``, ``fitted``); the constants
+travel in the state dict's extra state, so
 ``GWR().load_state_dict(sd)`` restores the same map.
 """
 
@@ -68,35 +67,14 @@ from typing import Any, Literal
 import torch
 from torch import Tensor, nn
 
+from navhrl.modules.gwr_steps import NO_EDGE, grow
+
 __all__ = ["GWR"]
 
 Activity = Literal["paper", "gaussian", "marsland"]
 Habituation = Literal["closed_form", "euler"]
 
-_NO_EDGE = -1  # age-matrix entry for "no edge" during fitting
 _CHUNK = 8192  # rows per distance block in batched lookups
-
-
-def _remove_nodes(nodes: Tensor, n: int, weights: Tensor, ages: Tensor, firing: Tensor) -> int:
-    """Delete ``nodes`` from the first ``n`` slots of the graph arrays, in place.
-
-    The survivors are moved to slots ``0..m-1`` in their original order; rows and columns of
-    ``ages`` are permuted with the same index list as ``weights`` and ``firing``, so every edge
-    keeps its two end points. Edges touching a deleted node are dropped. Freed slots are reset
-    (zero weights and counters, no edges). Returns the new node count ``m``.
-    """
-    keep = torch.ones(n, dtype=torch.bool, device=weights.device)
-    keep[nodes] = False
-    idx = keep.nonzero().squeeze(1)
-    m = idx.numel()
-    weights[:m] = weights[idx]
-    firing[:m] = firing[idx]
-    ages[:m, :m] = ages[idx.unsqueeze(1), idx]
-    weights[m:n] = 0
-    firing[m:n] = 0
-    ages[m:n, :n] = _NO_EDGE
-    ages[:n, m:n] = _NO_EDGE
-    return m
 
 
 class GWR(nn.Module):
@@ -330,7 +308,7 @@ class GWR(nn.Module):
         gen = torch.Generator().manual_seed(self.seed)
         weights = x.new_zeros(cap, dim)
         firing = x.new_zeros(cap)
-        ages = torch.full((cap, cap), _NO_EDGE, dtype=torch.int64, device=x.device)
+        ages = torch.full((cap, cap), NO_EDGE, dtype=torch.int64, device=x.device)
         first = torch.randperm(n_samples, generator=gen)[:2].to(x.device)  # step 1
         weights[:2] = x[first]
         firing[:2] = self.h_0
@@ -361,54 +339,14 @@ class GWR(nn.Module):
     def _epoch(
         self, samples: Tensor, weights: Tensor, ages: Tensor, firing: Tensor, n: int
     ) -> tuple[int, int, int]:
-        """One pass of steps 2-8 over ``samples``. Returns (n, nodes inserted, nodes removed)."""
-        r2 = self.insertion_radius**2  # a < a_T  <=>  d^2 > r2
-        h_T, eps_b, eps_n, h_0, a_max, cap = (
-            self.h_T, self.eps_b, self.eps_n, self.h_0, self.a_max, self.max_nodes
-        )  # fmt: skip
+        """One pass of steps 2-8 over ``samples`` (:func:`navhrl.modules.gwr_steps.grow`).
+        Returns (n, nodes inserted, nodes removed)."""
         h_star, k_b, k_n = self._habituation_factors()
-        h_star_t = firing.new_tensor(h_star)
-        lerp_n = firing.new_tensor(1.0 - k_n)  # neighbour step towards h*, as a tensor weight
-        inserted = removed = 0
-        W, h = weights[:n], firing[:n]  # views of the live nodes, renewed when n changes
-        for x in samples:  # step 2
-            diff = x - W
-            best_d2, best = torch.topk((diff * diff).sum(1), 2, largest=False)  # step 3
-            b, t = best.tolist()
-            db2 = best_d2.tolist()[0]
-            h_b = float(firing[b])
-            ages[b, t] = 0  # step 4: create the edge or reset its age
-            ages[t, b] = 0
-            if db2 > r2 and h_b < h_T and n < cap:  # step 5: insert r between b and x
-                r = n
-                weights[r] = 0.5 * (weights[b] + x)
-                firing[r] = h_0
-                ages[b, t] = ages[t, b] = _NO_EDGE
-                ages[b, r] = ages[r, b] = ages[t, r] = ages[r, t] = 0
-                n += 1
-                inserted += 1
-                W, h = weights[:n], firing[:n]
-                row = ages[b, :n]
-                nbr = row >= 0
-            else:  # step 5 (else): adapt the winner and its neighbours
-                row = ages[b, :n]
-                nbr = row >= 0
-                weights[b].add_(diff[b], alpha=eps_b * h_b)
-                W.addcmul_((h * nbr).unsqueeze(1), diff, value=eps_n)
-            row.add_(nbr)  # step 6: age edges with an end at b
-            ages[:n, b].add_(nbr)
-            h.lerp_(h_star_t, nbr * lerp_n)  # step 7: habituate the neighbours ...
-            firing[b] = h_star + (h_b - h_star) * k_b  # ... and the winner
-            if int(row.max()) > a_max:  # step 8: drop old edges, then isolated nodes
-                old = (row > a_max).nonzero().squeeze(1)
-                ages[b, old] = _NO_EDGE
-                ages[old, b] = _NO_EDGE
-                lonely = old[(ages[old, :n] < 0).all(1)]
-                if lonely.numel():
-                    n = _remove_nodes(lonely, n, weights, ages, firing)
-                    removed += lonely.numel()
-                    W, h = weights[:n], firing[:n]
-        return n, inserted, removed
+        return grow(
+            samples, weights, ages, firing, n,
+            radius2=self.insertion_radius**2, h_T=self.h_T, eps_b=self.eps_b, eps_n=self.eps_n,
+            h_0=self.h_0, a_max=self.a_max, cap=self.max_nodes, h_star=h_star, k_b=k_b, k_n=k_n,
+        )  # fmt: skip
 
     def _freeze(self, weights: Tensor, ages: Tensor, firing: Tensor) -> None:
         adjacency = ages >= 0
