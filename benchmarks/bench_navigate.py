@@ -79,8 +79,18 @@ def latency_rows(net, gwr, renderer, n_cells: int, repeats: int) -> list[dict]:
 
 def _torchrl_loss(learner: DoubleDQN) -> None:
     """Make ``learner`` train through TorchRL's ``DQNLoss`` forward (the same loss, tested
-    equal) instead of its tensor path: the reference the rows are compared with."""
-    learner.td_loss = lambda batch: learner.loss(batch)["loss"]
+    equal) instead of its tensor path: the reference the rows are compared with. ``DQNLoss``'s
+    actor reads an action mask at ``s`` too, where the transitions carry one only at ``s'``
+    (L_DQN's no-reverse rule): there every action is allowed, as for the taken one."""
+    key = learner.action_mask_key
+
+    def loss(batch):
+        if key is not None and batch.get(key, None) is None:
+            batch = batch.clone(False)
+            batch[key] = torch.ones(*batch.shape, learner.n_actions, dtype=torch.bool)
+        return learner.loss(batch)["loss"]
+
+    learner.td_loss = loss
 
 
 def update_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
