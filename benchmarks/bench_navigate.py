@@ -16,10 +16,10 @@ It uses the cached networks of the default config, or of the config the Hydra ``
 (e.g. ``experiment=paper``; ``navhrl stage=maps`` trains them; the first call trains them if
 missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks. Every row runs
 the default recipe (``agent=hrl``: the 8-step action repeat, hindsight relabels) with the robots
-and schedule it names; the rows ``agent=hrl`` keep the config's own schedule (``experiment=laptop``:
-256 robots, one L_DQN update of 256 per 32 stored decisions; ``experiment=paper``: 64 robots, one
-per 8), once with the config's robots and once with 64, side by side; ``samples/step`` is
-measured (L_DQN samples per env step).
+and schedule it names; the rows ``agent=hrl`` keep the config's own schedule (256 robots; one
+L_DQN update of 256 per 32 stored decisions at ``experiment=laptop``, one per 8 at
+``experiment=paper``), once with the config's robots and once with 64, side by side;
+``samples/step`` is measured (L_DQN samples per env step).
 """
 
 from __future__ import annotations

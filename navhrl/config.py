@@ -277,7 +277,7 @@ class AgentConfig:
 
     kind: AgentKind = AgentKind.hrl
     episodes: int = 44000
-    envs: int = 64
+    envs: int = 256
     gamma: float = 0.99
     option_steps: int = 100
     phase1_episodes: int = 2000

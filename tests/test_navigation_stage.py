@@ -73,8 +73,7 @@ def test_agent_config_holds_the_paper_numbers() -> None:
 def test_the_default_agent_is_the_schemas_recipe() -> None:
     """One source for the recipe's defaults: ``agent=hrl`` (the default) composes to the
     schema's own :class:`AgentConfig` (only the seed interpolation aside); the laptop experiment
-    changes sizes and schedules only (episodes, robots per step, updates), never a rule of the
-    recipe."""
+    changes sizes and schedules only (episodes, updates), never a rule of the recipe."""
     recipe = agent_config(_compose("experiment=paper"))
     assert recipe == AgentConfig(seed=recipe.seed)
     laptop = agent_config(_compose())
@@ -83,7 +82,8 @@ def test_the_default_agent_is_the_schemas_recipe() -> None:
              "no_return", "loss_function", "max_grad_norm", "rewards", "smdp")  # fmt: skip
     for key in rules:
         assert getattr(laptop, key) == getattr(recipe, key), key
-    assert laptop.episodes < recipe.episodes and laptop.envs > recipe.envs
+    assert laptop.episodes < recipe.episodes and laptop.envs == recipe.envs
+    assert laptop.low.updates_per_transition < recipe.low.updates_per_transition
 
 
 def test_agent_config_typo_is_an_error() -> None:

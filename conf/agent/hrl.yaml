@@ -5,7 +5,9 @@
 # its reason. `agent=paper` is the paper's recipe as printed, `agent=ddqn` the flat baseline.
 kind: hrl                    # hrl: H_DQN picks PC-GWR nodes as subgoals, L_DQN reaches them
 episodes: 44000              # training episodes (the length of Figure 9's curves)
-envs: 64                     # robots trained in parallel, one batched env step each
+envs: 256                    # robots trained in parallel, one batched env step each: at the
+                             # same updates per transition 1.6-2.1x the env steps/s of 64 with
+                             # as good a policy (512: 55% live from random starts; findings.md)
 gamma: 0.99                  # discount of both levels (paper)
 option_steps: 100            # an option times out after 100 L_DQN decisions (paper: steps)
 phase1_episodes: 2000        # two-phase training: phase 1 length (not given; ~5% of the run)

@@ -21,9 +21,6 @@ map:
 agent:                        # the same recipe, a shorter run with fewer updates:
   episodes: 9000              # a 9000-episode run (paper: 44,000); with 3000 neither agent reached
                               # the target live from the fixed start (docs/findings.md)
-  envs: 256                   # robots per batched step: 2.1x the env steps/s of 64 at the same
-                              # updates per transition, with as good a policy per episode (512:
-                              # 2.7x, but 55% live from random starts against 89-91%)
   cache_spacing: 0.5          # pose-grid cache step (interpolated; paper scale: 0.25)
   phase1_episodes: 900        # 10% of the run, as 2000 of ~20,000 would be
   eval_every: 900             # 11 greedy evaluations: 64 fixed-start episodes (at most 8
