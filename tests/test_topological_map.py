@@ -14,6 +14,7 @@ from navhrl.envs.world import World
 from navhrl.modules import TopologicalMap
 from navhrl.stages.maps_analysis import (
     edge_geometry,
+    node_degrees,
     orientation_error,
     preferred_headings,
     region_contact,
@@ -206,3 +207,9 @@ def test_projected_map_round_trips_and_old_maps_load(tmp_path) -> None:
     assert old.projection.numel() == 0 and torch.equal(old(cells), plain(cells))
     with pytest.raises(ValueError, match=r"projection must be \[20, k >= 1\], got \(3, 2\)"):
         TopologicalMap.fit_to_size(cells, 6, projection_of=lambda z: torch.zeros(3, 2))
+
+
+def test_node_degrees_count_each_edge_at_both_ends() -> None:
+    edges = torch.tensor([[0, 1], [0, 2], [0, 3], [2, 3]])  # node 0 a hub; node 4 isolated
+    assert node_degrees(edges, 5).tolist() == [3, 1, 2, 2, 0]
+    assert node_degrees(torch.zeros(0, 2, dtype=torch.long), 2).tolist() == [0, 0]

@@ -30,6 +30,7 @@ from navhrl.stages.common import (
 from navhrl.stages.maps_analysis import (
     edge_geometry,
     localization_error,
+    node_degrees,
     node_regions,
     orientation_error,
     preferred_headings,
@@ -263,6 +264,10 @@ def _pc_metrics(cfg, pc, loc_err, chance, regions, train_nodes, data, world) -> 
         "localization_error_p90": float(loc_err.quantile(0.9)),
         "chance_error_median": float(chance.median()),
         "region_spread_median": float(regions["spread"].nanmedian()),
+        # per node, in node order: RMS distance of its exploration frames to their centroid,
+        # and its edges (a wide region linked to most nodes is an aliased hub)
+        "region_spread": [round(float(x), 2) for x in regions["spread"]],
+        "node_degree": node_degrees(pc.edges, pc.n_nodes).tolist(),
         "edges": {
             **edge_geometry(pc.edges, regions["centroid"], world),
             # regions within one step of the (subsampled) exploration path of each other

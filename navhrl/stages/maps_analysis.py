@@ -15,6 +15,7 @@ from navhrl.envs.world import World
 
 __all__ = [
     "node_regions",
+    "node_degrees",
     "localization_error",
     "preferred_headings",
     "orientation_error",
@@ -35,6 +36,14 @@ def node_regions(
     sq = ((positions.double() - centroid[nodes]) ** 2).sum(-1)
     spread = (torch.zeros(n_nodes, dtype=torch.float64).index_add_(0, nodes, sq) / count).sqrt()
     return {"centroid": centroid.float(), "spread": spread.float(), "count": count.long()}
+
+
+def node_degrees(edges: torch.Tensor, n_nodes: int) -> torch.Tensor:
+    """How many edges ``[E, 2]`` (each once) end at each of ``n_nodes`` nodes: ``[n_nodes]``.
+    A node linked to most others while its region is wide is an aliased "hub": through it the
+    neighbour-only subgoals of Section 4.3 offer far-away nodes as neighbours."""
+    ends = edges.reshape(-1).long()
+    return torch.bincount(ends, minlength=n_nodes)
 
 
 def localization_error(
