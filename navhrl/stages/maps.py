@@ -279,7 +279,7 @@ def _pc_metrics(cfg, pc, loc_err, chance, regions, train_nodes, data, world) -> 
 def _hd_metrics(cfg, hd, ori_err, preferred, samples: int) -> dict[str, Any]:
     """HD-GWR: orientation error on held-out poses, and its graph (degrees, heading gaps)."""
     hd_edges = hd.edges
-    degree = torch.bincount(hd_edges.reshape(-1), minlength=hd.n_nodes)
+    degree = node_degrees(hd_edges, hd.n_nodes)
     pref_gap = torch.rad2deg(
         orientation_error(hd_edges[:, 0], preferred[hd_edges[:, 1]], preferred)
     )

@@ -39,9 +39,10 @@ def node_regions(
 
 
 def node_degrees(edges: torch.Tensor, n_nodes: int) -> torch.Tensor:
-    """How many edges ``[E, 2]`` (each once) end at each of ``n_nodes`` nodes: ``[n_nodes]``.
-    A node linked to most others while its region is wide is an aliased "hub": through it the
-    neighbour-only subgoals of Section 4.3 offer far-away nodes as neighbours."""
+    """How many edges ``[E, 2]`` (each once) end at each of ``n_nodes`` nodes: ``[n_nodes]``
+    (a ring, the ideal HD-GWR, has degree 2 everywhere). A PC-GWR node linked to most others
+    while its region is wide is an aliased "hub": through it the neighbour-only subgoals of
+    Section 4.3 offer far-away nodes as neighbours."""
     ends = edges.reshape(-1).long()
     return torch.bincount(ends, minlength=n_nodes)
 
