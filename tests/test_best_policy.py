@@ -75,3 +75,20 @@ def test_validation_keeps_the_best_policy_and_leaves_training_alone(kind) -> Non
     clone = _trainer(6, kind)
     clone.load_state_dict(validated.state_dict())
     assert clone.best.summary() == kept
+
+
+@pytest.mark.parametrize("kind", ["hrl", "ddqn"])
+def test_both_evaluations_in_one_loop_give_each_its_own_episodes(kind) -> None:
+    """The fixed-start evaluation and the validation, stepped as one batch, give every figure
+    (success, reward, length, option statistics) and episode of the two evaluations run apart."""
+    trainer = _trainer(6, kind)
+    trainer.train()
+    fixed, val = trainer._evaluate_with_validation()
+    joint_episodes = trainer.last_episodes
+    alone_val = trainer.evaluate(trainer.validation_env, seed=trainer.validation_seed)
+    alone_fixed = trainer.evaluate()
+    assert {k: repr(v) for k, v in fixed.items()} == {k: repr(v) for k, v in alone_fixed.items()}
+    assert {k: repr(v) for k, v in val.items()} == {k: repr(v) for k, v in alone_val.items()}
+    for key, value in trainer.last_episodes.items():
+        assert torch.equal(joint_episodes[key], value), key
+    assert val["length"] > 0 and fixed["length"] > 0

@@ -181,6 +181,8 @@ def test_agent_learns_to_reach_the_target(corridor_setup, kind) -> None:
             ok, why = live >= 0.9, f"live fixed-start success {live:.2f}: {final['success']}"
             if kind == "hrl":  # the target's node was learned, not given
                 assert trainer.target_node is not None and int(trainer.goal_visits.sum()) > 0
+                assert history[0]["target_node"] == 0  # unknown before the first arrival
+                assert history[-1]["target_node"] == trainer.target_node + 1  # 1-based
         passed, tried = passed + ok, tried + 1
         # every training episode is counted by exactly one evaluation row (the last one is at
         # the end); the flat agent's rewards are the env's only, so a target episode returns +2

@@ -130,7 +130,10 @@ class EpisodeTally:
 
     def add(self, info: dict[str, torch.Tensor], decided: torch.Tensor | None = None) -> None:
         """Record one step of the active robots (``info`` of the trainer's step; ``decided``:
-        which robots' decisions ended, with action repeat); robots whose episode ended stop."""
+        which robots' decisions ended, with action repeat); robots whose episode ended stop,
+        and once all have, nothing is recorded (the paths end with the last episode)."""
+        if not self.running:
+            return
         active = self.active
         if bool(active[0]):
             self.trajectory["pose"].append(info["pose"][0].tolist())

@@ -9,10 +9,12 @@ beside them, and Table 1's subgoal choices.
 
 from __future__ import annotations
 
+import itertools
 import time
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from navhrl.trainers.evaluation import (
@@ -23,21 +25,37 @@ from navhrl.trainers.evaluation import (
     success_ratio,
 )
 from navhrl.trainers.options import OptionTracker
+from navhrl.trainers.trainer_state import OBS_KEYS, base_env
 
 __all__ = ["GreedyEvaluation"]
 
 #: the per-robot entries of a step's ``info`` that the option statistics read
 _PER_ROBOT = ("option_end", "goal", "start", "reached")
+#: ... and those that an :class:`EpisodeTally` reads
+_TALLIED = ("pose", "next_node", "r_e", "env_reward", "node_changed", "at_target", "collided",
+            "done")  # fmt: skip
+
+
+def _reset(env: EnvBase, seed: int) -> TensorDictBase:
+    """``env`` reset with its start generator seeded by ``seed``."""
+    env.set_seed(seed)
+    return env.reset()
 
 
 class GreedyEvaluation:
     """Greedy evaluations of the trainer's policy (epsilon 0 at both levels) and their records."""
 
     def _evaluate_and_record(self, on_eval, bar) -> None:
-        row = self.evaluate()
-        row.update(self._training_statistics())
-        if self.validation_env is not None:
-            row.update(self._validate())
+        if self.validation_env is None:
+            row = self.evaluate()
+            row.update(self._training_statistics())
+        else:
+            row, val = self._evaluate_with_validation()
+            row.update(self._training_statistics())
+            self.best.offer(
+                self.episodes, val["success"], val["reward"], self._policy_nets(), self.goal_visits
+            )
+            row.update({"val_success": val["success"], "val_reward": val["reward"]})
         self.history.append(row)
         if self.hierarchical and self.node_cells is not None:
             self.subgoal_table.append({"episode": self.episodes, "subgoals": self.subgoals()})
@@ -50,16 +68,6 @@ class GreedyEvaluation:
             )
         if on_eval is not None:
             on_eval(row)
-
-    def _validate(self) -> dict[str, float]:
-        """Greedy episodes from the validation starts; offer the policy to :attr:`best`."""
-        kept = (self.last_trajectory, self.last_episodes)
-        val = self.evaluate(self.validation_env, seed=self.validation_seed)
-        self.last_trajectory, self.last_episodes = kept
-        self.best.offer(
-            self.episodes, val["success"], val["reward"], self._policy_nets(), self.goal_visits
-        )
-        return {"val_success": val["success"], "val_reward": val["reward"]}
 
     @torch.no_grad()
     def evaluate(
@@ -78,38 +86,80 @@ class GreedyEvaluation:
         steps and the others get its episode (from the fixed start with compass headings, at
         most 8 robots step). On the live chain "the same" holds up to the encoder's float
         rounding, which on some CPUs depends on how many frames it encodes at once."""
-        start = time.perf_counter()
         env = self.eval_env if env is None else env
-        n = int(env.batch_size[0])
-        env.set_seed(self.cfg.seed + 10_000 if seed is None else int(seed))
-        obs = env.reset()
+        obs = _reset(env, self.cfg.seed + 10_000 if seed is None else int(seed))
+        return self._greedy_episodes(env, obs, [int(env.batch_size[0])], once_per_start)[0]
+
+    @torch.no_grad()
+    def _evaluate_with_validation(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """:meth:`evaluate` of the fixed start and of the validation starts, the two batches
+        stepped as one (:attr:`joint_eval_env`, the robots of both in its poses): each robot's
+        episode is the one it has in its own env, at the cost of one loop instead of two."""
+        fixed = _reset(self.eval_env, self.cfg.seed + 10_000)
+        val = _reset(self.validation_env, self.validation_seed)
+        parts = [base_env(self.eval_env).get_state(), base_env(self.validation_env).get_state()]
+        joint = base_env(self.joint_eval_env)
+        joint.set_state(
+            {
+                **{k: torch.cat([p[k] for p in parts]) for k in ("pos", "heading", "steps")},
+                "rng": joint.rng.get_state(),
+            }
+        )
+        obs = torch.cat([fixed.select(*OBS_KEYS), val.select(*OBS_KEYS)])
+        sizes = [fixed.shape[0], val.shape[0]]
+        row, val_row = self._greedy_episodes(self.joint_eval_env, obs, sizes, True)
+        return row, val_row
+
+    def _greedy_episodes(
+        self, env: EnvBase, obs: TensorDictBase, sizes: list[int], once_per_start: bool
+    ) -> list[dict[str, Any]]:
+        """Greedy episodes of the robots of ``env`` from ``obs``, in consecutive groups of
+        ``sizes`` robots: each group's figures (:meth:`evaluate`); the first group's trajectory
+        and episodes are kept."""
+        start = time.perf_counter()
+        n = sum(sizes)
         tracker = OptionTracker(
             n, self.n_cells, self.cfg.gamma, self.device, self.smdp, self.per_decision
         )
         repeat, moves = self._action_repeat(n), self._last_moves(n)
-        tally = EpisodeTally(
-            obs["pose"], obs["pc_node"], self.cfg.gamma, self.per_decision, once_per_start
-        )
-        options = new_option_counts()
-        while tally.running:
-            active = tally.active
-            info, obs = self._step(env, obs, tracker, False, repeat, active.clone(), moves)
+        bounds = list(itertools.pairwise(itertools.accumulate([0, *sizes])))
+        tallies = [
+            EpisodeTally(
+                obs["pose"][a:b],
+                obs["pc_node"][a:b],
+                self.cfg.gamma,
+                self.per_decision,
+                once_per_start,
+            )  # fmt: skip
+            for a, b in bounds
+        ]
+        options = [new_option_counts() for _ in sizes]
+        while any(t.running for t in tallies):
+            active = torch.cat([t.active for t in tallies])
+            info, obs = self._step(env, obs, tracker, False, repeat, active, moves)
             if moves is not None:
                 moves.record(info["action"], info["done"])
-            if self.hierarchical:
-                per_robot = {k: v[active] for k, v in info.items() if k in _PER_ROBOT}
-                count_options(per_robot, options, tally.copies[active])
-            tally.add(info, info["decision_end"] if repeat is not None else None)
-        self.last_trajectory = tally.trajectory
-        self.last_episodes = tally.episodes()
+            decided = info["decision_end"] if repeat is not None else None
+            for (a, b), tally, counts in zip(bounds, tallies, options, strict=True):
+                group = {k: v[a:b] for k, v in info.items() if k in _PER_ROBOT + _TALLIED}
+                if self.hierarchical:
+                    running = tally.active
+                    per_robot = {k: v[running] for k, v in group.items() if k in _PER_ROBOT}
+                    count_options(per_robot, counts, tally.copies[running])
+                tally.add(group, None if decided is None else decided[a:b])
+        self.last_trajectory = tallies[0].trajectory
+        self.last_episodes = tallies[0].episodes()
         self.timings["eval"] += time.perf_counter() - start
-        return {
-            "episode": self.episodes,
-            "env_steps": self.env_steps,
-            **tally.summary(),
-            **self._learning_statistics(),
-            **option_statistics("eval", options),
-        }
+        return [
+            {
+                "episode": self.episodes,
+                "env_steps": self.env_steps,
+                **tally.summary(),
+                **self._learning_statistics(),
+                **option_statistics("eval", counts),
+            }
+            for tally, counts in zip(tallies, options, strict=True)
+        ]
 
     def _learning_statistics(self) -> dict[str, float]:
         """Epsilon and last loss of each level, and the mean return of the last 100 training
@@ -125,13 +175,16 @@ class GreedyEvaluation:
 
     def _training_statistics(self) -> dict[str, Any]:
         """The training episodes from random starts since the previous evaluation (NaN before
-        the first): how many ended, the fraction that reached the target, and their option
-        statistics; the counters start again."""
+        the first): how many ended, the fraction that reached the target, their option
+        statistics, and the target's node as learned so far (1-based, 0: not known yet); the
+        counters start again."""
         ended = self._episodes_ended
+        target = self.target_node if self.hierarchical else None
         row = {
             "train_episodes": ended["ended"],
             "train_success": success_ratio(ended["at_target"], ended["ended"]),
             **option_statistics("train", self._options),
+            "target_node": 0 if target is None else target + 1,
         }
         self._episodes_ended = dict.fromkeys(ended, 0)
         self._options = new_option_counts()

@@ -275,16 +275,19 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
 
     def _build_envs(self, cfg: AgentConfig, make_env: EnvFactory) -> None:
         """The training env (random starts), the fixed-start evaluation env and the validation
-        env (fixed random starts of their own seed; the best policy on them is kept)."""
+        env (fixed random starts of their own seed; the best policy on them is kept), and one
+        env for the robots of both."""
         self.env = make_env(cfg.envs, "random", cfg.seed)
         self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
         if cfg.validation_episodes < 0:
             raise ValueError(f"validation_episodes must be >= 0, got {cfg.validation_episodes}")
-        self.validation_env = (
-            make_env(cfg.validation_episodes, "random", self.validation_seed)
-            if cfg.validation_episodes
-            else None
-        )
+        self.validation_env = self.joint_eval_env = None
+        if cfg.validation_episodes:
+            self.validation_env = make_env(cfg.validation_episodes, "random", self.validation_seed)
+            #: both evaluations' robots in one env, stepped together (their poses set each time)
+            self.joint_eval_env = make_env(
+                cfg.eval_episodes + cfg.validation_episodes, "random", self.validation_seed
+            )
         #: the best greedy policy on the validation starts (:mod:`navhrl.trainers.best_policy`)
         self.best = BestPolicy()
 
