@@ -11,6 +11,7 @@ defaults:
   - _self_
   - experiment: laptop     # scale: laptop (12-31 min on 2 cores) or paper (the paper's sizes)
   - paradigm: null         # a sweep's agent + map size: hrl6, hrl14, hrl30, ddqn (conf/paradigm/)
+  - ablation: null         # the default recipe minus one of its changes (conf/ablation/)
   - optional debug: null   # `debug=smoke` shrinks every stage for a quick end-to-end run
 
 # which pipeline stage to run: all (explore -> cells -> maps -> navigate -> report), or one of
