@@ -47,11 +47,11 @@ class GreedyEvaluation:
 
     def _evaluate_and_record(self, on_eval, bar) -> None:
         if self.validation_env is None:
-            row = self.evaluate()
-            row.update(self._training_statistics())
+            row, val = self.evaluate(), None
         else:
             row, val = self._evaluate_with_validation()
-            row.update(self._training_statistics())
+        row.update(self._training_statistics())
+        if val is not None:
             self.best.offer(
                 self.episodes, val["success"], val["reward"], self._policy_nets(), self.goal_visits
             )
@@ -87,7 +87,7 @@ class GreedyEvaluation:
         most 8 robots step). On the live chain "the same" holds up to the encoder's float
         rounding, which on some CPUs depends on how many frames it encodes at once."""
         env = self.eval_env if env is None else env
-        obs = _reset(env, self.cfg.seed + 10_000 if seed is None else int(seed))
+        obs = _reset(env, self.eval_seed if seed is None else int(seed))
         return self._greedy_episodes(env, obs, [int(env.batch_size[0])], once_per_start)[0]
 
     @torch.no_grad()
@@ -95,7 +95,7 @@ class GreedyEvaluation:
         """:meth:`evaluate` of the fixed start and of the validation starts, the two batches
         stepped as one (:attr:`joint_eval_env`, the robots of both in its poses): each robot's
         episode is the one it has in its own env, at the cost of one loop instead of two."""
-        fixed = _reset(self.eval_env, self.cfg.seed + 10_000)
+        fixed = _reset(self.eval_env, self.eval_seed)
         val = _reset(self.validation_env, self.validation_seed)
         parts = [base_env(self.eval_env).get_state(), base_env(self.validation_env).get_state()]
         joint = base_env(self.joint_eval_env)
@@ -107,8 +107,8 @@ class GreedyEvaluation:
         )
         obs = torch.cat([fixed.select(*OBS_KEYS), val.select(*OBS_KEYS)])
         sizes = [fixed.shape[0], val.shape[0]]
-        row, val_row = self._greedy_episodes(self.joint_eval_env, obs, sizes, True)
-        return row, val_row
+        fixed_row, val_row = self._greedy_episodes(self.joint_eval_env, obs, sizes, True)
+        return fixed_row, val_row
 
     def _greedy_episodes(
         self, env: EnvBase, obs: TensorDictBase, sizes: list[int], once_per_start: bool
@@ -130,7 +130,7 @@ class GreedyEvaluation:
                 self.cfg.gamma,
                 self.per_decision,
                 once_per_start,
-            )  # fmt: skip
+            )
             for a, b in bounds
         ]
         options = [new_option_counts() for _ in sizes]

@@ -278,7 +278,7 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         env (fixed random starts of their own seed; the best policy on them is kept), and one
         env for the robots of both."""
         self.env = make_env(cfg.envs, "random", cfg.seed)
-        self.eval_env = make_env(cfg.eval_episodes, "fixed", cfg.seed + 10_000)
+        self.eval_env = make_env(cfg.eval_episodes, "fixed", self.eval_seed)
         if cfg.validation_episodes < 0:
             raise ValueError(f"validation_episodes must be >= 0, got {cfg.validation_episodes}")
         self.validation_env = self.joint_eval_env = None
@@ -316,6 +316,11 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
             batch, self.n_cells, self.action_repeat, self.cfg.gamma, nodes, self.device,
             self.per_decision,
         )  # fmt: skip
+
+    @property
+    def eval_seed(self) -> int:
+        """The seed of the fixed-start evaluations' start headings."""
+        return self.cfg.seed + 10_000
 
     @property
     def validation_seed(self) -> int:
