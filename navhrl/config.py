@@ -219,9 +219,10 @@ class AgentConfig:
         timeout_ends_episode: an option that times out without reaching its subgoal is a
             failure (Section 5.4.1: "the episode terminates without a positive reward. This
             encourages the high-level policy to always select the nearby subgoals"): terminal for
-            H_DQN's transition, and outside phase 1 it ends the episode (the robot restarts;
-            in evaluations the episode fails). L_DQN's transition still bootstraps (a time limit
-            is not a state of the option). False: only the option ends.
+            H_DQN's transition, and outside phase 1 it ends the training episode (the robot
+            restarts). A greedy evaluation's episode goes on with a new option until the target,
+            a collision or ``max_steps``. L_DQN's transition still bootstraps (a time limit is
+            not a state of the option). False: only the option ends.
         hindsight: relabel up to this many of each robot's latest low-level steps with the node
             it has just entered (with a known ``target_node``: the target's node when it
             reached the target, not when it entered that node) as their subgoal (reached on the

@@ -71,6 +71,28 @@ class ActionRepeat(TensorFields):
         self.ret = torch.zeros(batch, device=dev)
         self.steps = torch.zeros(batch, dtype=torch.long, device=dev)
 
+    def begin(
+        self,
+        mask: torch.Tensor,
+        action: torch.Tensor,
+        cells: torch.Tensor,
+        node: torch.Tensor,
+        subgoal: torch.Tensor | None = None,
+    ) -> None:
+        """Start decisions where ``mask [B]`` (no decision in flight there): the move ``action``
+        in state ``cells``/``node``, towards ``subgoal``, ``R = 0``, ``n = 0``."""
+        if bool((self.active & mask).any()):
+            raise RuntimeError("a decision was started for a robot whose decision has not ended")
+        if bool(mask.any()):
+            self.action[mask] = action[mask]
+            self.start_cells[mask] = cells[mask].detach().clone()
+            self.start_node[mask] = node[mask]
+            if subgoal is not None:
+                self.subgoal[mask] = subgoal[mask]
+            self.ret[mask] = 0.0
+            self.steps[mask] = 0
+            self.active |= mask
+
     def act(
         self,
         fresh: torch.Tensor,
@@ -80,16 +102,7 @@ class ActionRepeat(TensorFields):
     ) -> torch.Tensor:
         """This step's actions ``[B]``: the repeated one where a decision is in flight, else
         ``fresh`` (a new decision in state ``cells``/``node``, towards ``subgoal``)."""
-        new = ~self.active
-        if bool(new.any()):
-            self.action[new] = fresh[new]
-            self.start_cells[new] = cells[new].detach().clone()
-            self.start_node[new] = node[new]
-            if subgoal is not None:
-                self.subgoal[new] = subgoal[new]
-            self.ret[new] = 0.0
-            self.steps[new] = 0
-            self.active |= new
+        self.begin(~self.active, fresh, cells, node, subgoal)
         return self.action.clone()
 
     def record(self, reward: torch.Tensor) -> None:

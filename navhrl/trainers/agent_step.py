@@ -16,9 +16,22 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torch.nn import functional as F
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from navhrl.agents.policies import (
+    ALLOWED_MOVES,
+    HELD,
+    HELD_ACTION,
+    HOLD_BEGIN,
+    OPTION,
+    OPTION_BEGIN,
+    OPTION_SUBGOAL,
+    FlatPolicy,
+    HeldMove,
+    HierarchicalPolicy,
+)
 from navhrl.trainers.action_repeat import ActionRepeat
 from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.no_reverse import LastMoves
@@ -67,27 +80,14 @@ class AgentStep:
         self.timeout_ends_episode = bool(timeout_ends_episode)
         self.change_per_option = bool(change_per_option)
         self.options_in_decisions = bool(options_in_decisions)
-
-    def _high_obs(
-        self, cells: torch.Tensor, node: torch.Tensor, last: torch.Tensor | None = None
-    ) -> TensorDict:
-        """H_DQN's input: place cells (and the mask of allowed subgoals: not the node)."""
-        td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        if self.mask_current_node:
-            td["action_mask"] = self.subgoal_rules.mask(node, last)
-        return td
-
-    @staticmethod
-    def _low_obs(
-        cells: torch.Tensor, subgoal: torch.Tensor | None, moves: LastMoves | None
-    ) -> TensorDict:
-        """L_DQN's input: place cells (the one-hot subgoal; the moves allowed)."""
-        td = TensorDict(place_cells=cells, batch_size=cells.shape[:1])
-        if subgoal is not None:
-            td["subgoal"] = subgoal
-        if moves is not None:
-            td["action_mask"] = moves.allowed()
-        return td
+        masked_moves = low.action_mask_key is not None
+        #: the agent's policy (:mod:`navhrl.agents`), and the same with the action repeat
+        self.policy: TensorDictModuleBase = (
+            HierarchicalPolicy(high, low, rules, n_nodes, self.mask_current_node, masked_moves)
+            if self.hierarchical
+            else FlatPolicy(low, masked_moves)
+        )
+        self.held_policy = TensorDictSequential(self.policy, HeldMove())
 
     def _option_limit(self, training: bool, phase: int) -> int:
         if training and phase == 1:
@@ -113,19 +113,32 @@ class AgentStep:
         moves: LastMoves | None,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The compass move of every robot and its one-hot subgoal (HRL; ``None`` for the flat
-        agent). Robots without an option get a subgoal from H_DQN first; with ``repeat`` a
-        robot inside a repeated move keeps it."""
+        agent) from :attr:`policy`, on the option's and the move's state as the trackers hold
+        it; the options and decisions that begin are recorded in ``tracker`` and ``repeat``."""
         cells, node = obs["place_cells"], obs["pc_node"]
+        td = TensorDict(place_cells=cells, pc_node=node, batch_size=cells.shape[:1])
+        if self.hierarchical:
+            td[OPTION] = TensorDict(
+                active=tracker.active, subgoal=tracker.subgoal, last_node=tracker.last_node,
+                batch_size=td.batch_size,
+            )  # fmt: skip
+        if moves is not None:
+            td[ALLOWED_MOVES] = moves.allowed()
+        if repeat is not None:
+            td[HELD], td[HELD_ACTION] = repeat.active, repeat.action
+        kind = ExplorationType.RANDOM if explore else ExplorationType.DETERMINISTIC
+        with set_exploration_type(kind):
+            td = self.policy(td) if repeat is None else self.held_policy(td)
         subgoal = None
         if self.hierarchical:
-            need = ~tracker.active
-            if bool(need.any()):
-                g = self.high.act(self._high_obs(cells, node, tracker.last_node), explore)
-                tracker.begin(need, cells, node, g)
-            subgoal = F.one_hot(tracker.subgoal, self.n_nodes).float()
-        action = self.low.act(self._low_obs(cells, subgoal, moves), explore)
+            begin = td[OPTION_BEGIN]
+            if bool(begin.any()):
+                tracker.begin(begin, cells, node, td[OPTION_SUBGOAL])
+            subgoal = td["subgoal"]
+        action = td["action"]
         if repeat is not None:
-            action = repeat.act(action, cells, node, tracker.subgoal if self.hierarchical else None)
+            goal = tracker.subgoal if self.hierarchical else None
+            repeat.begin(td[HOLD_BEGIN], action, cells, node, goal)
         return action, subgoal
 
     def __call__(

@@ -47,11 +47,12 @@ from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
+from navhrl.config import AgentConfig, LevelConfig
 from navhrl.io import read_json, read_memmap_tensordict
 from navhrl.losses import DISTANCES, double_dqn_loss
 from navhrl.state_io import load_tree, save_tree
 
-__all__ = ["DoubleDQN"]
+__all__ = ["DoubleDQN", "input_noise", "learner_for"]
 
 log = logging.getLogger(__name__)
 
@@ -349,6 +350,55 @@ class DoubleDQN:
         rng = torch.Generator(device=tree.get("rng_device") or self.device)
         rng.set_state(tree["rng"])
         self.buffer.set_rng(rng)
+
+
+def input_noise(
+    cfg: AgentConfig, cell_stats: tuple[torch.Tensor, torch.Tensor] | None
+) -> dict[str, torch.Tensor] | None:
+    """The replayed place cells' noise std (``agent.input_noise`` x each cell's std); without
+    ``cell_stats`` none, as without them the inputs are not standardised either."""
+    if not cfg.input_noise:
+        return None
+    if cell_stats is None:
+        log.warning("agent.input_noise=%s needs the place cells' std: no noise", cfg.input_noise)
+        return None
+    return {"place_cells": float(cfg.input_noise) * cell_stats[1].float()}
+
+
+def learner_for(
+    level: LevelConfig,
+    net: torch.nn.Module,
+    in_keys: list[str],
+    n_actions: int,
+    agent: AgentConfig,
+    device: torch.device,
+    seed: int,
+    action_mask_key: str | None = None,
+    noise: dict[str, torch.Tensor] | None = None,
+) -> DoubleDQN:
+    """The :class:`DoubleDQN` of one level (``level``: ``agent.high`` or ``agent.low``) with
+    the agent's discount, loss and gradient clip."""
+    return DoubleDQN(
+        net,
+        in_keys,
+        n_actions,
+        lr=level.lr,
+        gamma=agent.gamma,
+        buffer_size=level.buffer_size,
+        batch_size=level.batch_size,
+        target_update=level.target_update,
+        eps_init=level.eps_init,
+        eps_end=level.eps_end,
+        eps_anneal=level.eps_anneal_episodes,
+        updates_per_transition=level.updates_per_transition,
+        warmup=level.warmup,
+        loss_function=agent.loss_function,
+        max_grad_norm=agent.max_grad_norm,
+        device=device,
+        seed=seed,
+        action_mask_key=action_mask_key,
+        input_noise=noise,
+    )
 
 
 def _check_settings(

@@ -36,7 +36,6 @@ generators.
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -44,10 +43,11 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
-from navhrl.config import AgentConfig, LevelConfig
+from navhrl.config import AgentConfig
 from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 from navhrl.trainers.action_repeat import ActionRepeat
@@ -56,7 +56,7 @@ from navhrl.trainers.best_policy import BestPolicy
 from navhrl.trainers.evaluation import count_options, new_option_counts
 from navhrl.trainers.greedy_evaluation import GreedyEvaluation
 from navhrl.trainers.hindsight import RecentSteps, relabel_decisions
-from navhrl.trainers.learner import DoubleDQN
+from navhrl.trainers.learner import input_noise, learner_for
 from navhrl.trainers.no_reverse import LastMoves, allowed_after
 from navhrl.trainers.options import OptionTracker, Rewards
 from navhrl.trainers.subgoals import SubgoalRules
@@ -64,7 +64,6 @@ from navhrl.trainers.trainer_state import TrainerCheckpoints
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
 
-log = logging.getLogger(__name__)
 
 #: ``make_env(batch_size, start_mode, seed) -> env`` whose observations carry ``place_cells``,
 #: ``pc_node``, ``collided`` and ``pose`` (a ``TransformedEnv`` of :class:`NavigationEnv` with
@@ -78,53 +77,6 @@ def latest_checkpoint(folder: str | Path) -> Path | None:
     from navhrl.checkpoints import latest_checkpoint as newest_intact
 
     return newest_intact(folder)
-
-
-def _input_noise(
-    cfg: AgentConfig, cell_stats: tuple[torch.Tensor, torch.Tensor] | None
-) -> dict[str, torch.Tensor] | None:
-    """The replayed place cells' noise std (``agent.input_noise`` x each cell's std); without
-    ``cell_stats`` none, as without them the inputs are not standardised either."""
-    if not cfg.input_noise:
-        return None
-    if cell_stats is None:
-        log.warning("agent.input_noise=%s needs the place cells' std: no noise", cfg.input_noise)
-        return None
-    return {"place_cells": float(cfg.input_noise) * cell_stats[1].float()}
-
-
-def _learner(
-    level: LevelConfig,
-    net: torch.nn.Module,
-    in_keys: list[str],
-    n_actions: int,
-    agent: AgentConfig,
-    device: torch.device,
-    seed: int,
-    action_mask_key: str | None = None,
-    input_noise: dict[str, torch.Tensor] | None = None,
-) -> DoubleDQN:
-    return DoubleDQN(
-        net,
-        in_keys,
-        n_actions,
-        lr=level.lr,
-        gamma=agent.gamma,
-        buffer_size=level.buffer_size,
-        batch_size=level.batch_size,
-        target_update=level.target_update,
-        eps_init=level.eps_init,
-        eps_end=level.eps_end,
-        eps_anneal=level.eps_anneal_episodes,
-        updates_per_transition=level.updates_per_transition,
-        warmup=level.warmup,
-        loss_function=agent.loss_function,
-        max_grad_norm=agent.max_grad_norm,
-        device=device,
-        seed=seed,
-        action_mask_key=action_mask_key,
-        input_noise=input_noise,
-    )
 
 
 class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
@@ -260,15 +212,15 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
                 if net is not None:
                     net.norm.set(*cell_stats, clip=cfg.input_clip)
         low_keys = ["place_cells", "subgoal"] if self.hierarchical else ["place_cells"]
-        noise = _input_noise(cfg, cell_stats)
+        noise = input_noise(cfg, cell_stats)
         low_mask = "action_mask" if self.no_reverse else None
-        self.low = _learner(
+        self.low = learner_for(
             cfg.low, low_net, low_keys, self.n_actions, cfg, self.device, cfg.seed, low_mask, noise
         )
         self.high = None
         if self.hierarchical:
             high_mask = "action_mask" if self.mask_current_node else None
-            self.high = _learner(
+            self.high = learner_for(
                 cfg.high, high_net, ["place_cells"], self.n_nodes, cfg, self.device,
                 cfg.seed + 1, high_mask, noise,
             )  # fmt: skip
@@ -327,6 +279,12 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         """The seed of the validation starts: neither the fixed-start evaluations'
         (``seed + 10000``) nor the final evaluation's (``seed + 20000``)."""
         return self.cfg.seed + 30_000
+
+    @property
+    def policy(self) -> TensorDictModuleBase:
+        """The agent's policy as a TensorDict module (:mod:`navhrl.agents.policies`): greedy
+        under TorchRL's ``DETERMINISTIC`` exploration type, epsilon-greedy under ``RANDOM``."""
+        return self.step_logic.policy
 
     def _policy_nets(self) -> dict[str, torch.nn.Module]:
         nets = {"low": self.low.qnet}
