@@ -110,7 +110,7 @@ def test_exploration_type_switches_between_epsilon_greedy_and_greedy() -> None:
     policy = _hierarchy()  # epsilon 1 at both levels: uniformly random when exploring
     n = 400
     td = _obs(node=[0] * n, active=[False] * n, subgoal=[0] * n)
-    assert exploring()  # TorchRL's default exploration type is RANDOM
+    assert exploring()  # no exploration type set: explore, as TorchRL's modules do
     explored = policy(td.clone())
     assert len(set(explored["action"].tolist())) == N_MOVES
     subgoals = set(explored["option", "subgoal"].tolist())
@@ -142,12 +142,64 @@ def test_flat_policy_and_held_move() -> None:
 
 
 @pytest.mark.parametrize("policy_kind", ["hrl", "ddqn"])
-def test_policies_read_no_pose(policy_kind) -> None:
-    """What a policy reads is what the robot perceives and its own past choices."""
+def test_policies_read_only_their_in_keys_and_no_pose(policy_kind) -> None:
+    """What a policy reads is what the robot perceives and its own past choices: it acts on a
+    tensordict that holds its ``in_keys`` alone (no ``pose``) and writes its ``out_keys``."""
+    allowed = torch.ones(3, N_MOVES, dtype=torch.bool)
+    allowed[:, 0] = False
     if policy_kind == "hrl":
         policy = _hierarchy(masked_moves=True)
+        td = _obs(node=[0, 1, 2], active=[False, True, False], subgoal=[0, 3, 0])
     else:
-        low = _learner(FlatDQN(N_CELLS, N_MOVES, (8,)), ["place_cells"], N_MOVES, "action_mask")
+        move_q = -torch.arange(N_MOVES, dtype=torch.float32)  # move 0 is the best, but masked
+        net = _fixed_q(FlatDQN(N_CELLS, N_MOVES, (8,)), move_q)
+        low = _learner(net, ["place_cells"], N_MOVES, "action_mask")
         policy = FlatPolicy(low, masked_moves=True)
+        td = TensorDict(place_cells=torch.randn(3, N_CELLS), batch_size=[3])
+    td["move"] = TensorDict(allowed=allowed, batch_size=[3])
+    td["pose"] = torch.randn(3, 3)
     read = {k if isinstance(k, str) else k[0] for k in policy.in_keys}
     assert read <= {"place_cells", "pc_node", "option", "move"}
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = policy(td.select(*policy.in_keys))
+    assert "pose" not in out
+    for key in policy.out_keys:
+        assert key in out.keys(include_nested=True)
+    expected = [7, 7, 7] if policy_kind == "hrl" else [1, 1, 1]  # the best allowed move
+    assert out["action"].tolist() == expected
+
+
+def test_agent_step_records_what_the_policy_begins() -> None:
+    """``AgentStep._act``: the options and decisions that the policy begins reach the trackers;
+    a robot whose decision is in flight keeps its move while its new option is recorded."""
+    from navhrl.trainers.action_repeat import ActionRepeat
+    from navhrl.trainers.agent_step import AgentStep
+    from navhrl.trainers.no_reverse import LastMoves
+    from navhrl.trainers.options import OptionTracker, Rewards
+
+    policy = _hierarchy(masked_moves=True)
+    step = AgentStep(
+        policy.low, policy.high, policy.rules, Rewards(), N_NODES, option_steps=100,
+        phase1_option_steps=30, mask_current_node=True, timeout_ends_episode=True,
+        change_per_option=True, options_in_decisions=True,
+    )  # fmt: skip
+    n = 3
+    tracker = OptionTracker(n, N_CELLS, 0.99)
+    repeat = ActionRepeat(n, N_CELLS, 8, 0.99, N_NODES)
+    moves = LastMoves(n, N_MOVES)
+    moves.record(torch.tensor([3, 3, 3]), torch.zeros(n, dtype=torch.bool))  # reverse of 3: 7
+    tracker.begin(torch.tensor([False, False, True]), torch.zeros(n, N_CELLS),
+                  torch.zeros(n, dtype=torch.long), torch.tensor([0, 0, 1]))  # fmt: skip
+    repeat.begin(torch.tensor([True, False, False]), torch.tensor([5, 0, 0]),
+                 torch.zeros(n, N_CELLS), torch.zeros(n, dtype=torch.long))  # fmt: skip
+    obs = TensorDict(place_cells=torch.randn(n, N_CELLS), pc_node=torch.tensor([3, 0, 2]),
+                     batch_size=[n])  # fmt: skip
+    action, subgoal = step._act(obs, tracker, False, repeat, moves)
+    assert tracker.subgoal.tolist() == [2, 3, 1]  # robots 0, 1 begin options; 2 keeps its own
+    assert bool(tracker.active.all()) and bool(repeat.active.all())
+    assert action.tolist() == [5, 6, 6]  # robot 0 holds 5; the others: 7 is the reverse of 3
+    assert repeat.action.tolist() == [5, 6, 6]
+    assert repeat.subgoal.tolist() == [-1, 3, 1]  # robot 0's decision began before its option
+    assert torch.equal(subgoal, torch.nn.functional.one_hot(tracker.subgoal, N_NODES).float())
+    with pytest.raises(ValueError, match="no_reverse"):
+        step._act(obs, tracker, False, repeat, None)

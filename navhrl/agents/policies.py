@@ -3,16 +3,20 @@
 :class:`HierarchicalPolicy` is the two levels: where a robot's option has ended, H_DQN picks a
 PC-GWR node as its subgoal among those the map allows; L_DQN then picks a compass move for the
 place cells and the one-hot subgoal. :class:`FlatPolicy` is the flat D-DQN. :class:`HeldMove`
-keeps the move of a decision in flight (the action repeat), so that
-``TensorDictSequential(HierarchicalPolicy(...), HeldMove())`` acts as the trained agent does.
+keeps the move of a decision in flight (the action repeat):
+``TensorDictSequential(HierarchicalPolicy(...), HeldMove())`` is one step of the agent's acting.
 
 The option's state travels in the tensordict, under ``"option"``: ``active`` (an option is in
 flight), ``subgoal`` (its node) and ``last_node`` (the node the robot came from, ``-1``: none);
 the move's under ``"move"``: ``allowed`` (the moves L_DQN may pick) and ``held`` /
-``held_action`` (a decision in flight and its move). Epsilon-greedy or greedy follows TorchRL's
-exploration type (:func:`torchrl.envs.utils.set_exploration_type`): ``DETERMINISTIC``, ``MODE``
-or ``MEAN`` act greedily, ``RANDOM`` (the default) explores. Every key read is one the robot
-has: its place cells, its PC-GWR node and its own past choices.
+``held_action`` (a decision in flight and its move). The policies read that state and say what
+begins (``("option", "begin")``, ``("move", "begin")``); keeping it from step to step (an option
+ends when its subgoal's node is entered, at the target, at a collision or at its time limit; a
+decision ends at a node change or after its repeats) is the caller's, as
+:class:`navhrl.trainers.agent_step.AgentStep` does with its trackers. Epsilon-greedy or greedy
+follows TorchRL's exploration type (:func:`torchrl.envs.utils.set_exploration_type`):
+``DETERMINISTIC``, ``MODE`` or ``MEAN`` act greedily, ``RANDOM`` or none set explores. Every key
+read is one the robot has: its place cells, its PC-GWR node and its own past choices.
 """
 
 from __future__ import annotations
@@ -52,7 +56,8 @@ class SubgoalMask(Protocol):
 
 
 def exploring() -> bool:
-    """Whether the current TorchRL exploration type asks for exploration (``RANDOM`` or unset)."""
+    """Whether the current TorchRL exploration type asks for exploration: ``RANDOM``, or none
+    set (``exploration_type()`` is ``None`` outside any ``set_exploration_type``)."""
     return exploration_type() in (None, ExplorationType.RANDOM)
 
 

@@ -93,18 +93,6 @@ class ActionRepeat(TensorFields):
             self.steps[mask] = 0
             self.active |= mask
 
-    def act(
-        self,
-        fresh: torch.Tensor,
-        cells: torch.Tensor,
-        node: torch.Tensor,
-        subgoal: torch.Tensor | None = None,
-    ) -> torch.Tensor:
-        """This step's actions ``[B]``: the repeated one where a decision is in flight, else
-        ``fresh`` (a new decision in state ``cells``/``node``, towards ``subgoal``)."""
-        self.begin(~self.active, fresh, cells, node, subgoal)
-        return self.action.clone()
-
     def record(self, reward: torch.Tensor) -> None:
         """One step of every robot's decision: ``R += gamma^n r`` (``R += r`` per decision),
         ``n += 1``."""

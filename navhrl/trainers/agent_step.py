@@ -80,7 +80,8 @@ class AgentStep:
         self.timeout_ends_episode = bool(timeout_ends_episode)
         self.change_per_option = bool(change_per_option)
         self.options_in_decisions = bool(options_in_decisions)
-        masked_moves = low.action_mask_key is not None
+        #: L_DQN's moves are masked (``no_reverse``): every call then needs the robots' moves
+        self.masked_moves = masked_moves = low.action_mask_key is not None
         #: the agent's policy (:mod:`navhrl.agents`), and the same with the action repeat
         self.policy: TensorDictModuleBase = (
             HierarchicalPolicy(high, low, rules, n_nodes, self.mask_current_node, masked_moves)
@@ -122,7 +123,9 @@ class AgentStep:
                 active=tracker.active, subgoal=tracker.subgoal, last_node=tracker.last_node,
                 batch_size=td.batch_size,
             )  # fmt: skip
-        if moves is not None:
+        if self.masked_moves:
+            if moves is None:
+                raise ValueError("L_DQN's moves are masked (no_reverse): pass the robots' moves")
             td[ALLOWED_MOVES] = moves.allowed()
         if repeat is not None:
             td[HELD], td[HELD_ACTION] = repeat.active, repeat.action

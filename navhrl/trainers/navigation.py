@@ -282,8 +282,13 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
 
     @property
     def policy(self) -> TensorDictModuleBase:
-        """The agent's policy as a TensorDict module (:mod:`navhrl.agents.policies`): greedy
-        under TorchRL's ``DETERMINISTIC`` exploration type, epsilon-greedy under ``RANDOM``."""
+        """The agent's acting as a TensorDict module (:mod:`navhrl.agents.policies`; with an
+        action repeat followed by :class:`~navhrl.agents.policies.HeldMove`): greedy under
+        TorchRL's ``DETERMINISTIC`` exploration type, epsilon-greedy under ``RANDOM``. The
+        caller keeps the option's and the move's state from step to step, as :meth:`_step`
+        does."""
+        if self.action_repeat > 1:
+            return self.step_logic.held_policy
         return self.step_logic.policy
 
     def _policy_nets(self) -> dict[str, torch.nn.Module]:
