@@ -106,7 +106,9 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
 
 
 def aggregate(nav_runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Table 2 per paradigm: mean and std over seeds of each run's Table 2 columns."""
+    """Table 2 per paradigm: mean and std over seeds of each run's Table 2 columns (success:
+    the final evaluation's, through the live chain, from the fixed start and from random
+    starts; a run without the random-start figure is left out of that mean)."""
     groups: dict[str, list[dict[str, Any]]] = {}
     for run in nav_runs:
         groups.setdefault(run["paradigm"], []).append(run)
@@ -128,6 +130,9 @@ def aggregate(nav_runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "final_reward": _mean_std([t["final_reward"] for t in t2]),
                 "avg_trajectory_length": _mean_std([t["avg_trajectory_length"] for t in t2]),
                 "success_rate": _mean_std([t["success_rate"] for t in t2]),
+                "success_rate_random_starts": _mean_std(
+                    [t.get("success_rate_random_starts") for t in t2]
+                ),
                 "paper_convergence_episodes": paper[0],
                 "paper_reward": paper[1],
                 "paper_avg_trajectory_length": paper[2],
@@ -156,6 +161,7 @@ TABLE2_HEADER = (
     "Reward",
     "Avg. trajectory length",
     "Success",
+    "Success, random starts",
     "Episodes",
     "Paper: convergence / reward / length",
 )
@@ -179,6 +185,7 @@ def _table2_cells(row: dict[str, Any]) -> list[str]:
         _fmt(row["final_reward"]),
         _fmt(row["avg_trajectory_length"], 1),
         _fmt(row["success_rate"]),
+        _fmt(row["success_rate_random_starts"]),
         str(row["episodes"]),
         paper,
     ]
@@ -224,6 +231,8 @@ def table2_csv(rows: list[dict[str, Any]]) -> str:
         "avg_trajectory_length_std",
         "success_rate_mean",
         "success_rate_std",
+        "success_rate_random_starts_mean",
+        "success_rate_random_starts_std",
         "episodes",
         "paper_convergence_episodes",
         "paper_reward",
@@ -233,7 +242,8 @@ def table2_csv(rows: list[dict[str, Any]]) -> str:
     writer.writeheader()
     for r in rows:
         out = {k: r[k] for k in fields if k in r}
-        for k in ("convergence_episodes", "final_reward", "avg_trajectory_length", "success_rate"):
+        means = ("convergence_episodes", "final_reward", "avg_trajectory_length", "success_rate")
+        for k in (*means, "success_rate_random_starts"):
             out[f"{k}_mean"], out[f"{k}_std"] = r[k]
         writer.writerow(out)
     return buf.getvalue()

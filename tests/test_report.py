@@ -13,7 +13,9 @@ from navhrl.report import aggregate, build_report, find_runs
 from navhrl.tracking import Tracker
 
 
-def _nav_run(folder: Path, paradigm: str, seed: int, conv, reward: float, length: float) -> None:
+def _nav_run(
+    folder: Path, paradigm: str, seed: int, conv, reward: float, length: float, random=None
+) -> None:
     folder.mkdir(parents=True)
     subgoals = int(paradigm.split("-")[1]) if paradigm.startswith("HRL") else 0
     summary = {
@@ -27,6 +29,7 @@ def _nav_run(folder: Path, paradigm: str, seed: int, conv, reward: float, length
             "final_reward": reward,
             "avg_trajectory_length": length,
             "success_rate": 1.0 if conv is not None else 0.0,
+            **({} if random is None else {"success_rate_random_starts": random}),
         },
     }
     (folder / "summary.json").write_text(json.dumps(summary))
@@ -39,8 +42,8 @@ def _nav_run(folder: Path, paradigm: str, seed: int, conv, reward: float, length
 
 @pytest.fixture()
 def sweep(tmp_path) -> Path:
-    _nav_run(tmp_path / "0" / "navigate-hrl", "HRL-14", 0, 400, 1.6, 420.0)
-    _nav_run(tmp_path / "1" / "navigate-hrl", "HRL-14", 1, 600, 1.8, 380.0)
+    _nav_run(tmp_path / "0" / "navigate-hrl", "HRL-14", 0, 400, 1.6, 420.0, random=0.9)
+    _nav_run(tmp_path / "1" / "navigate-hrl", "HRL-14", 1, 600, 1.8, 380.0, random=0.7)
     _nav_run(tmp_path / "2" / "navigate-hrl", "HRL-6", 0, None, -0.2, 900.0)
     _nav_run(tmp_path / "3" / "navigate-ddqn", "D-DQN", 0, None, 0.0, 1000.0)
     return tmp_path
@@ -54,6 +57,8 @@ def test_table2_means_and_spreads_over_seeds(sweep) -> None:
     assert hrl["convergence_episodes"] == pytest.approx((500.0, 100.0))
     assert hrl["final_reward"] == pytest.approx((1.7, 0.1))
     assert hrl["avg_trajectory_length"] == pytest.approx((400.0, 20.0))
+    assert hrl["success_rate_random_starts"] == pytest.approx((0.8, 0.1))
+    assert math.isnan(rows["HRL-6"]["success_rate_random_starts"][0])  # no figure: no mean
     assert hrl["paper_convergence_episodes"] == 27_600
     assert rows["HRL-6"]["converged_runs"] == 0
     assert math.isnan(rows["HRL-6"]["convergence_episodes"][0])
@@ -63,7 +68,8 @@ def test_report_writes_the_page_and_skips_its_own_folder(sweep) -> None:
     result = build_report([sweep], sweep / "report")
     assert result["navigation_runs"] == 4
     table = (sweep / "report" / "table2.md").read_text()
-    assert "| HRL-14 | 14 | 2 | 2/2 | 0.5k ± 0.1k | 1.70 ± 0.10 | 400.0 ± 20.0 |" in table
+    cells = ["HRL-14", "14", "2", "2/2", "0.5k ± 0.1k", "1.70 ± 0.10", "400.0 ± 20.0"]
+    assert "| " + " | ".join([*cells, "1.00 ± 0.00", "0.80 ± 0.10"]) + " |" in table
     page = (sweep / "report" / "index.html").read_text()
     assert "src='figure9.png'" in page and (sweep / "report" / "figure9.png").stat().st_size > 0
     (sweep / "report" / "summary.json").write_text(json.dumps({"stage": "navigate"}))
