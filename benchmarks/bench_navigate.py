@@ -91,6 +91,7 @@ def _torchrl_loss(learner: DoubleDQN) -> None:
         return learner.loss(batch)["loss"]
 
     learner.td_loss = loss
+    learner.replayed_features = False
 
 
 def update_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
@@ -123,6 +124,13 @@ def update_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
         )  # fmt: skip
     )
     sample = learner.buffer.sample(batch)
+    run = 8  # updates per learn() call, as at experiment=paper's schedule (about 5-6)
+
+    def learn():
+        learner.credit = float(run)
+        learner.learn()
+
+    replayed = 1e3 * median_seconds(learn, repeats=repeats, warmup=5) / run
     fast = 1e3 * median_seconds(lambda: learner.update(sample), repeats=repeats, warmup=5)
     _torchrl_loss(learner)
     reference = 1e3 * median_seconds(lambda: learner.update(sample), repeats=repeats, warmup=5)
@@ -135,6 +143,8 @@ def update_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
     return [
         {"what": "L_DQN update: FLOP floor", "ms": floor, "x_floor": 1.0,
          "gflop_s": rate / 1e9},
+        {"what": f"L_DQN update: navhrl learn() ({run} per call, incl. sampling)",
+         "ms": replayed, "x_floor": replayed / floor},
         {"what": "L_DQN update: navhrl (td_loss)", "ms": fast, "x_floor": fast / floor},
         {"what": "L_DQN update: TorchRL DQNLoss forward", "ms": reference,
          "x_floor": reference / floor},
@@ -172,13 +182,21 @@ def act_rows(agent, n_cells: int, n_nodes: int, repeats: int) -> list[dict]:
 
 
 def throughput_row(
-    name: str, agent, make_env, setup: dict, steps: int, learn: bool, torchrl: bool = False
+    name: str,
+    agent,
+    make_env,
+    setup: dict,
+    steps: int,
+    learn: bool,
+    torchrl: bool = False,
+    replayed: bool = True,
 ) -> dict:
     trainer = make_trainer(agent, {**setup, "make_env": make_env})
-    if torchrl:
-        for learner in (trainer.low, trainer.high):
-            if learner is not None:
-                _torchrl_loss(learner)
+    for learner in (trainer.low, trainer.high):
+        if learner is not None and torchrl:
+            _torchrl_loss(learner)
+        if learner is not None and not replayed:
+            learner.replayed_features = False
     if not learn:
         trainer.low.learn = lambda: 0
         if trainer.high is not None:
@@ -209,7 +227,9 @@ def throughput_row(
 
 def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
     """The throughput rows: ``(name, agent config, env factory, learn, env steps)``; ``learn``
-    is True, False (acting and env only) or ``"torchrl"`` (through ``DQNLoss``)."""
+    is True, False (acting and env only), ``"per_batch"`` (each mini-batch through
+    ``DoubleDQN.update``, without the sample's features computed once) or ``"torchrl"``
+    (through ``DQNLoss``)."""
     base = agent_config(cfg)
     base.eval_episodes = 1
     base64 = agent_config(cfg)  # the same recipe with 64 robots per batched step
@@ -226,6 +246,13 @@ def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
     return [
         ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, steps // 4),
         (f"HRL, agent=hrl ({base.envs} robots)", base, cached, True, steps),
+        (
+            f"HRL, agent=hrl ({base.envs} robots), update per mini-batch",
+            base,
+            cached,
+            "per_batch",
+            steps,
+        ),
         ("HRL, agent=hrl (64 robots)", base64, cached, True, steps),
         ("HRL, agent=hrl, TorchRL DQNLoss", base, cached, "torchrl", steps // 4),
         ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, steps),
@@ -293,8 +320,8 @@ def main() -> None:
 
     runs = throughput_runs(cfg, cached, live, args.steps)
     for name, a, make_env, learn, steps in runs:
-        torchrl = learn == "torchrl"
-        rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl))
+        torchrl, replayed = learn == "torchrl", learn != "per_batch"
+        rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl, replayed))
     report(
         "navigate" + ("_smoke" if args.smoke else ""),
         rows,

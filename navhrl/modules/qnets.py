@@ -17,6 +17,10 @@ identity by default; the navigation stage sets the mean and standard deviation o
 the exploration data). The cells' scale is arbitrary (ICA outputs, standard deviations of
 0.04-0.2 across the arena), and an MLP learns faster from unit-scale inputs; the paper does not
 say how it fed them.
+
+Every network is a :class:`QNet`: :meth:`QNet.features` (the standardised, concatenated input)
+then :attr:`QNet.net` (the MLP). A learner computes the features of a whole replayed sample once
+and runs only the MLP per mini-batch (:meth:`navhrl.trainers.learner.DoubleDQN.learn`).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-__all__ = ["H_DQN", "L_DQN", "FlatDQN", "Standardize", "mlp"]
+__all__ = ["H_DQN", "L_DQN", "FlatDQN", "QNet", "Standardize", "mlp"]
 
 
 def mlp(n_in: int, n_out: int, hidden: Sequence[int]) -> nn.Sequential:
@@ -78,7 +82,24 @@ def _check_dim(x: Tensor, dim: int, name: str) -> None:
         raise ValueError(f"{name} must have last dimension {dim}, got shape {tuple(x.shape)}")
 
 
-class H_DQN(nn.Module):  # noqa: N801 (the paper's name)
+class QNet(nn.Module):
+    """``net(features(*inputs))``: Q-values from standardised place cells (``norm``), plus
+    whatever :meth:`features` concatenates to them."""
+
+    n_cells: int
+    norm: Standardize
+    net: nn.Sequential
+
+    def features(self, cells: Tensor) -> Tensor:
+        """The MLP's input: the standardised place cells ``[..., n_cells]``."""
+        _check_dim(cells, self.n_cells, "place_cells")
+        return self.norm(cells)
+
+    def forward(self, *inputs: Tensor) -> Tensor:
+        return self.net(self.features(*inputs))
+
+
+class H_DQN(QNet):  # noqa: N801 (the paper's name)
     """``Q_H(s, g)``: place cells ``[..., n_cells]`` -> subgoal Q-values ``[..., n_subgoals]``."""
 
     def __init__(self, n_cells: int = 30, n_subgoals: int = 14, hidden: Sequence[int] = (64, 64)):
@@ -87,12 +108,8 @@ class H_DQN(nn.Module):  # noqa: N801 (the paper's name)
         self.norm = Standardize(self.n_cells)
         self.net = mlp(self.n_cells, self.n_subgoals, hidden)
 
-    def forward(self, cells: Tensor) -> Tensor:
-        _check_dim(cells, self.n_cells, "place_cells")
-        return self.net(self.norm(cells))
 
-
-class L_DQN(nn.Module):  # noqa: N801 (the paper's name)
+class L_DQN(QNet):  # noqa: N801 (the paper's name)
     """``Q_L(s, g, a)``: place cells ``[..., n_cells]`` and the one-hot subgoal
     ``[..., n_subgoals]`` (concatenated) -> action Q-values ``[..., n_actions]``."""
 
@@ -112,13 +129,14 @@ class L_DQN(nn.Module):  # noqa: N801 (the paper's name)
         self.norm = Standardize(self.n_cells)
         self.net = mlp(self.n_cells + self.n_subgoals, self.n_actions, hidden)
 
-    def forward(self, cells: Tensor, subgoal: Tensor) -> Tensor:
+    def features(self, cells: Tensor, subgoal: Tensor) -> Tensor:  # type: ignore[override]
+        """The standardised cells and the one-hot subgoal, concatenated."""
         _check_dim(cells, self.n_cells, "place_cells")
         _check_dim(subgoal, self.n_subgoals, "subgoal (one-hot)")
-        return self.net(torch.cat([self.norm(cells), subgoal.to(cells.dtype)], -1))
+        return torch.cat([self.norm(cells), subgoal.to(cells.dtype)], -1)
 
 
-class FlatDQN(nn.Module):
+class FlatDQN(QNet):
     """The D-DQN baseline: place cells ``[..., n_cells]`` -> Q-values ``[..., n_actions]``."""
 
     def __init__(self, n_cells: int = 30, n_actions: int = 8, hidden: Sequence[int] = (128, 128)):
@@ -126,7 +144,3 @@ class FlatDQN(nn.Module):
         self.n_cells, self.n_actions = int(n_cells), int(n_actions)
         self.norm = Standardize(self.n_cells)
         self.net = mlp(self.n_cells, self.n_actions, hidden)
-
-    def forward(self, cells: Tensor) -> Tensor:
-        _check_dim(cells, self.n_cells, "place_cells")
-        return self.net(self.norm(cells))

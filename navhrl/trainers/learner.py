@@ -49,7 +49,8 @@ from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from navhrl.config import AgentConfig, LevelConfig
 from navhrl.io import read_json, read_memmap_tensordict
-from navhrl.losses import DISTANCES, double_dqn_loss
+from navhrl.losses import DISTANCES, double_dqn_loss, replayed_batch, replayed_loss
+from navhrl.modules.qnets import QNet
 from navhrl.state_io import load_tree, save_tree
 
 __all__ = ["DoubleDQN", "input_noise", "learner_for"]
@@ -136,6 +137,9 @@ class DoubleDQN:
         self.updates_per_transition = float(updates_per_transition)
         self.warmup = int(batch_size if warmup is None else warmup)
         self.max_grad_norm = max_grad_norm
+        #: compute a sample's input features once per :meth:`learn` (a ``QNet`` only); False:
+        #: every mini-batch through :meth:`update` (the same updates, slower)
+        self.replayed_features = isinstance(self.qnet, QNet)
         self.credit = 0.0
         self.updates = 0
         self.transitions = 0
@@ -239,7 +243,10 @@ class DoubleDQN:
 
     def update(self, batch: TensorDictBase) -> float:
         """One optimiser step on ``batch``; returns the loss."""
-        loss = self.td_loss(batch)
+        return self._step(self.td_loss(batch))
+
+    def _step(self, loss: torch.Tensor) -> float:
+        """Backward, clip, Adam step and the target's update counter; returns the loss."""
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         if self.max_grad_norm is not None:
@@ -252,15 +259,49 @@ class DoubleDQN:
     def learn(self) -> int:
         """Spend the whole update credit: one mini-batch update per unit, all mini-batches
         drawn in one call (uniformly with replacement, as one call per batch would). Returns
-        the count."""
+        the count.
+
+        With :attr:`replayed_features` (a :class:`~navhrl.modules.qnets.QNet`) the sample's
+        input features are computed once and the target network's Q-values once per run of
+        updates between two target copies; each update then costs the MLP's passes alone (the
+        same updates to the bit as :meth:`update` on each mini-batch, tested)."""
         due = int(self.credit)
         if due < 1:
             return 0
         samples = self._with_noise(self.buffer.sample(due * self.batch_size))
-        for i in range(due):
-            self.last_loss = self.update(samples[i * self.batch_size : (i + 1) * self.batch_size])
+        if self.replayed_features:
+            self._learn_replayed(samples, due)
+        else:
+            for i in range(due):
+                batch = samples[i * self.batch_size : (i + 1) * self.batch_size]
+                self.last_loss = self.update(batch)
         self.credit -= due
         return due
+
+    def _learn_replayed(self, samples: TensorDictBase, due: int) -> None:
+        """``due`` updates on the mini-batches of ``samples``, in order, through
+        :func:`~navhrl.losses.replayed_loss`."""
+        size = self.batch_size
+        replayed = replayed_batch(
+            self.qnet.features, samples, self.in_keys, self.gamma, self.action_mask_key
+        )
+        following = [samples.get(("next", key)) for key in self.in_keys]
+        done = 0
+        while done < due:
+            # HardUpdate copies on the step that finds its counter at the interval
+            run = min(
+                due - done, self.target.value_network_update_interval - self.target.counter + 1
+            )
+            rows = slice(done * size, (done + run) * size)
+            with torch.no_grad():
+                target_values = self.target_qnet(*(x[rows] for x in following))
+            for i in range(run):
+                batch = replayed.rows((done + i) * size, (done + i + 1) * size)
+                values = target_values[i * size : (i + 1) * size]
+                self.last_loss = self._step(
+                    replayed_loss(self.qnet.net, batch, values, self.distance)
+                )
+            done += run
 
     def _with_noise(self, batch: TensorDictBase) -> TensorDictBase:
         """``batch`` with :attr:`input_noise` added to its observations at ``s`` and ``s'``."""
