@@ -25,6 +25,7 @@ L_DQN update of 256 per 32 stored decisions at ``experiment=laptop``, one per 8 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import torch
@@ -189,14 +190,12 @@ def throughput_row(
     steps: int,
     learn: bool,
     torchrl: bool = False,
-    replayed: bool = True,
 ) -> dict:
     trainer = make_trainer(agent, {**setup, "make_env": make_env})
-    for learner in (trainer.low, trainer.high):
-        if learner is not None and torchrl:
-            _torchrl_loss(learner)
-        if learner is not None and not replayed:
-            learner.replayed_features = False
+    if torchrl:
+        for learner in (trainer.low, trainer.high):
+            if learner is not None:
+                _torchrl_loss(learner)
     if not learn:
         trainer.low.learn = lambda: 0
         if trainer.high is not None:
@@ -225,11 +224,38 @@ def throughput_row(
     }
 
 
+def replayed_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> list[dict]:
+    """The default recipe's trainer with the sample's features computed once per ``learn()``
+    (``DoubleDQN.replayed_features``) against each mini-batch through ``DoubleDQN.update`` (the
+    same updates to the bit): one trainer, the two alternating in ``blocks`` blocks of about
+    ``steps / blocks`` env steps each; medians."""
+    agent.eval_episodes = 1
+    trainer = make_trainer(agent, {**setup, "make_env": make_env})
+    trainer.run_steps(max(1, max(agent.low.warmup, agent.high.warmup) // agent.envs + 1))
+    trainer.episodes = max(trainer.episodes, agent.phase1_episodes)  # phase 2: both levels learn
+    per_block = max(1, steps // blocks // agent.envs)
+    rates: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(blocks):
+        for replayed in (True, False):
+            for learner in (trainer.low, trainer.high):
+                if learner is not None:
+                    learner.replayed_features = replayed
+            start, steps0 = time.perf_counter(), trainer.env_steps
+            trainer.run_steps(per_block)
+            rates[replayed].append((trainer.env_steps - steps0) / (time.perf_counter() - start))
+    fast, reference = (statistics.median(rates[k]) for k in (True, False))
+    name = f"HRL, agent=hrl ({agent.envs} robots), alternated"
+    return [
+        {"what": f"{name}: an update per mini-batch", "envs": agent.envs,
+         "steps_per_s": reference, "x_per_batch": 1.0},
+        {"what": f"{name}: features once per learn()", "envs": agent.envs,
+         "steps_per_s": fast, "x_per_batch": fast / reference},
+    ]  # fmt: skip
+
+
 def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
     """The throughput rows: ``(name, agent config, env factory, learn, env steps)``; ``learn``
-    is True, False (acting and env only), ``"per_batch"`` (each mini-batch through
-    ``DoubleDQN.update``, without the sample's features computed once) or ``"torchrl"``
-    (through ``DQNLoss``)."""
+    is True, False (acting and env only) or ``"torchrl"`` (through ``DQNLoss``)."""
     base = agent_config(cfg)
     base.eval_episodes = 1
     base64 = agent_config(cfg)  # the same recipe with 64 robots per batched step
@@ -246,13 +272,6 @@ def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
     return [
         ("HRL, paper schedule (Algorithm 1)", agent(1, 32, 1.0), cached, True, steps // 4),
         (f"HRL, agent=hrl ({base.envs} robots)", base, cached, True, steps),
-        (
-            f"HRL, agent=hrl ({base.envs} robots), update per mini-batch",
-            base,
-            cached,
-            "per_batch",
-            steps,
-        ),
         ("HRL, agent=hrl (64 robots)", base64, cached, True, steps),
         ("HRL, agent=hrl, TorchRL DQNLoss", base, cached, "torchrl", steps // 4),
         ("HRL, batched, 32 samples/step", agent(64, 256, 1 / 8), cached, True, steps),
@@ -320,8 +339,9 @@ def main() -> None:
 
     runs = throughput_runs(cfg, cached, live, args.steps)
     for name, a, make_env, learn, steps in runs:
-        torchrl, replayed = learn == "torchrl", learn != "per_batch"
-        rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl, replayed))
+        torchrl = learn == "torchrl"
+        rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl))
+    rows += replayed_rows(agent_config(cfg), cached, setup, args.steps)
     report(
         "navigate" + ("_smoke" if args.smoke else ""),
         rows,
@@ -330,6 +350,7 @@ def main() -> None:
             "ms",
             "x_floor",
             "x_torchrl",
+            "x_per_batch",
             "gflop_s",
             "envs",
             "batch",

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import typing
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 import torch
@@ -18,7 +19,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from navhrl import choices
-from navhrl.cli import compose_config
+from navhrl.cli import CONFIG_DIR, compose_config
 from navhrl.config import EnvConfig, NavhrlConfig
 from navhrl.envs.layouts import LAYOUTS
 from navhrl.losses.ddqn import DISTANCES
@@ -167,17 +168,26 @@ def _floats(value) -> list:
     return [_floats(v) for v in value] if isinstance(value, list | tuple) else float(value)
 
 
-def test_the_config_files_restate_the_schemas_defaults() -> None:
-    """One source for every default: the schema (navhrl/config.py). The group files under conf/
-    repeat its values with their comments, and at the paper's sizes (``experiment=paper``: the
-    group files alone) they compose to exactly the schema's defaults; the world's geometry is its
-    layout's (navhrl/envs/layouts.py)."""
-    cfg = compose_config(["experiment=paper"])
+def test_every_default_lives_in_the_schema() -> None:
+    """One source for every default: the schema (navhrl/config/). The default group files set
+    no key, config.yaml only binds the agent's seed to the global one, and at the paper's sizes
+    (``experiment=paper``) the composed config is exactly the schema's defaults; the paper
+    world's file writes out its layout's geometry (navhrl/envs/layouts.py)."""
+    conf = Path(CONFIG_DIR)
+    for name in ("agent/hrl", "encoder/ratlab", "map/paper", "explore/paper", "tracking/offline"):
+        assert not OmegaConf.load(conf / f"{name}.yaml"), name
+    top = OmegaConf.load(conf / "config.yaml")
+    assert set(top) == {"defaults", "agent", "hydra"} and set(top.agent) == {"seed"}
+    cfg = compose_config(["experiment=paper", "seed=3"])
+    assert cfg.agent.seed == 3
     for group, kind in typing.get_type_hints(NavhrlConfig).items():
         if not dataclasses.is_dataclass(kind):
-            assert cfg[group] == NavhrlConfig.__dataclass_fields__[group].default, group
+            want = 3 if group == "seed" else NavhrlConfig.__dataclass_fields__[group].default
+            assert cfg[group] == want, group
         elif group != "world":
             schema = OmegaConf.create({"explore": cfg.explore, group: OmegaConf.structured(kind)})
+            if group == "agent":
+                schema.agent.seed = 3
             want = OmegaConf.to_container(schema, resolve=True, enum_to_str=True)[group]
             assert OmegaConf.to_container(cfg[group], resolve=True, enum_to_str=True) == want, group
     layout = LAYOUTS[cfg.world.layout]

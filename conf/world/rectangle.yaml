@@ -1,3 +1,2 @@
 # RatLab's default 60 x 40 box, no obstacles.
 layout: rectangle
-wall_height: 10.0

@@ -6,4 +6,3 @@ walls: []                                        # extra wall segments [x0, y0, 
 boxes: [[18, 14, 26, 24], [36, 16, 44, 26]]      # obstacles [x_min, y_min, x_max, y_max]
 start: [6, 6]                                    # navigation start (lower left)
 target: [54, 34]                                 # navigation target (upper right)
-wall_height: 10.0                                # walls and obstacles (RatLab default)

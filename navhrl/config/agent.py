@@ -1,213 +1,65 @@
-"""Typed config schemas behind ``conf/`` (Hydra structured configs).
-
-The YAML files under ``conf/`` hold the values (every number of the paper, with a comment); these
-dataclasses define which keys exist, so a typo such as ``explore.turnig_frames=10`` fails with an
-error that names the key instead of being silently ignored. Settings with a fixed set of values
-are typed by the enums of :mod:`navhrl.choices`, so Hydra rejects any other value when it
-composes the config.
-"""
+"""The navigation agent and its training run (``agent`` group; Sections 4.3 and 5.4)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
 
-from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from navhrl.choices import AgentKind, Encoding, LossFunction, NodeChangePer, RepeatUnit
 
-from navhrl.choices import (
-    AgentKind,
-    Encoding,
-    GWRActivity,
-    HdFrames,
-    HdPairs,
-    LossFunction,
-    MapNormalise,
-    NodeChangePer,
-    PlaceModel,
-    PlaceSequences,
-    RepeatUnit,
-    Stage,
-    TrackingMode,
-)
-from navhrl.envs.layouts import LAYOUTS, Layout
-
-__all__ = [
-    "AgentConfig",
-    "AgentRewardsConfig",
-    "AnalysisConfig",
-    "CameraConfig",
-    "EncoderConfig",
-    "EnvConfig",
-    "ExploreConfig",
-    "GWRConfig",
-    "LevelConfig",
-    "MapConfig",
-    "NavhrlConfig",
-    "WorldConfig",
-    "layout_fields",
-    "layout_from_config",
-    "register_configs",
-]
-
-
-@dataclass
-class WorldConfig:
-    layout: str = "two_boxes"
-    boundary: Any = None
-    walls: Any = None
-    boxes: Any = None
-    start: Any = None
-    target: Any = None
-    wall_height: float = 10.0
-
-
-@dataclass
-class ExploreConfig:
-    """What the exploration collects (``explore`` group; :mod:`navhrl.collectors.exploration`
-    calls it ``ExplorationSpec``); the numbers of Section 5.2 by default."""
-
-    turning_frames: int = 8000
-    forward_frames: int = 10000
-    random_walk_frames: int = 8000
-    robots: int = 64
-    seed: int = 0
-    speed: float = 0.4
-    wall_offset: float = 1.0
-    run_steps: list[int] = field(default_factory=lambda: [10, 60])
-    turn_deg: list[float] = field(default_factory=lambda: [360.0, 720.0])
-    turn_rate_deg: float = 90.0
-    heading_jitter_deg: float = 1.0
-    momentum: float = 0.55
-    arc_deg: float = 320.0
-
-    def __post_init__(self) -> None:
-        for name in ("turning_frames", "forward_frames", "random_walk_frames"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.turning_frames + self.forward_frames + self.random_walk_frames == 0:
-            raise ValueError("an exploration must collect at least one frame")
-        if self.robots < 1:
-            raise ValueError(f"robots must be >= 1, got {self.robots}")
-
-
-@dataclass
-class CameraConfig:
-    camera_height: float = 3.0
-    width: int = 320
-    height: int = 40
-    fov_h: float = 320.0
-    fov_v: float = 40.0
-    texture_seed: int = 0
-    texels_per_unit: float = 6.4
-    floor_texels_per_unit: float = 4.0
-    wall_landmarks: float = 0.0
-
-
-@dataclass
-class EnvConfig:
-    step_size: float = 0.2
-    body_radius: float = 0.5
-    max_steps: int = 1000
-    target_radius: float = 2.0
-    goal_reward: float = 2.0
-    collision_reward: float = -1.0
-
-
-@dataclass
-class AnalysisConfig:
-    spacing: float = 2.0
-    headings: int = 36
-    clearance: float = "${explore.wall_offset}"  # as far from the walls as the explorer kept
-    cells_shown: int = 9
-
-
-#: RatLab's three-layer network over the 320 x 40 panorama (Figure 1; conf/encoder/ratlab.yaml)
-RATLAB_LAYERS = (
-    {"grid": [63, 9], "field": [10, 8], "stride": [5, 4], "sfa_dim": 32, "output_dim": 32},
-    {"grid": [8, 2], "field": [14, 6], "stride": [7, 3], "sfa_dim": 32, "output_dim": 32},
-    {"grid": [1, 1], "field": [8, 2], "sfa_dim": 32},
-)
-
-
-@dataclass
-class EncoderConfig:
-    layers: Any = field(default_factory=lambda: [dict(layer) for layer in RATLAB_LAYERS])
-    noise_var: float = 0.05
-    use_ica: bool = True
-    ica: Any = field(
-        default_factory=lambda: {"nonlinearity": "logcosh", "max_iter": 1000, "tol": 1e-4}
-    )
-    rank_tol: float = 1e-8
-    chunk_size: int = 64
-    place_cells: int = 30
-    hd_cells: int = 50
-    baseline: bool = True
-    baseline_cells: int = 30
-    place_sequences: PlaceSequences = PlaceSequences.segment
-    place_model: PlaceModel = PlaceModel.sfa
-    hd_pairs: HdPairs = HdPairs.all
-    seed: int = 0
-    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
-
-
-@dataclass
-class GWRConfig:
-    h_T: float = 0.1
-    eps_b: float = 0.1
-    eps_n: float = 0.01
-    tau_b: float = 0.3
-    tau_n: float = 0.1
-    alpha: float = 1.05
-    h_0: float = 1.0
-    S: float = 1.0
-    a_max: int = 100
-    max_epochs: int = 5
-    activity: GWRActivity = GWRActivity.paper
-
-
-@dataclass
-class MapConfig:
-    nodes: int = 14
-    hd_nodes: int = 36
-    max_fits: int = 40
-    subsample: int = 2
-    seed: int = 0
-    normalise: MapNormalise = MapNormalise.unit
-    hd_frames: HdFrames = HdFrames.all
-    hd_projection: int = 0
-    gwr: GWRConfig = field(default_factory=GWRConfig)
-    hd_gwr: dict[str, Any] = field(default_factory=dict)
+__all__ = ["AgentConfig", "AgentRewardsConfig", "LevelConfig"]
 
 
 @dataclass
 class LevelConfig:
-    """One Double-DQN learner (a level of the hierarchical agent, or the flat baseline)."""
+    """One Double-DQN learner (a level of the hierarchical agent, or the flat baseline; Eq. 6-7).
+    :class:`AgentConfig` sets each level's values: these are what a level it leaves unset gets."""
 
+    #: hidden layer sizes of the MLP (Figure 8b's are not in the text)
     hidden: list[int] = field(default_factory=lambda: [128, 128])
+    #: Adam learning rate
     lr: float = 1e-4
+    #: replay memory capacity
     buffer_size: int = 8000
+    #: mini-batch size (paper: 32)
     batch_size: int = 32
+    #: C: optimiser steps between target-network copies (not given)
     target_update: int = 1000
+    #: epsilon-greedy from 1 ... (paper)
     eps_init: float = 1.0
+    #: ... to 0.1 (paper)
     eps_end: float = 0.1
+    #: ... over this many training episodes, counted from phase 2
     eps_anneal_episodes: int = 40000
+    #: mini-batch updates per stored transition (Algorithm 1: 1)
     updates_per_transition: float = 1.0
+    #: transitions in the memory before the first update
     warmup: int = 32
 
 
 @dataclass
 class AgentRewardsConfig:
+    """The agent's rewards on top of the env's (Section 5.4.1)."""
+
+    #: extrinsic, per high-level state change (PC-GWR node change)
     node_change: float = -0.05
+    #: intrinsic, the subgoal node is reached
     subgoal: float = 0.2
+    #: intrinsic, collision
     collision: float = -1.0
+    #: intrinsic, every other step
     step: float = -0.01
 
 
 @dataclass
 class AgentConfig:
-    """The navigation agent and its training run (Section 4.3 / 5.4, Algorithm 1); the defaults
-    are ``agent=hrl``'s recipe (conf/agent/hrl.yaml explains each value).
+    """The navigation agent and its training run (``agent`` group; Section 4.3 / 5.4, Algorithm
+    1). The defaults are ``agent=hrl``, the hierarchical agent: H_DQN picks a PC-GWR node as the
+    subgoal, L_DQN moves towards it with the 8 compass actions. The paper's networks, learning
+    rates, buffers, discount and rewards (+2 at the target, -1 on collision, 1000 steps and step
+    0.2 are :class:`~navhrl.config.world.EnvConfig`'s), with the changes that make it reach the
+    target; docs/method.md gives each one's reason and measured effect. ``agent=paper`` is the
+    paper's recipe as printed, ``agent=ddqn`` the flat baseline.
 
     The agent's rules, as :class:`navhrl.trainers.navigation.NavigationTrainer` applies them:
 
@@ -276,143 +128,133 @@ class AgentConfig:
             not the jitter of the best-matching node at region borders). HRL only.
     """
 
+    #: hrl: H_DQN picks PC-GWR nodes as subgoals, L_DQN reaches them
     kind: AgentKind = AgentKind.hrl
+    #: training episodes (the length of Figure 9's curves)
     episodes: int = 44000
+    #: robots trained in parallel, one batched env step each: at the same updates per transition
+    #: 1.6-2.1x the env steps/s of 64 with as good a policy (512: 55% live from random starts;
+    #: findings.md)
     envs: int = 256
+    #: discount of both levels (paper)
     gamma: float = 0.99
+    #: an option times out after 100 L_DQN decisions (paper: steps)
     option_steps: int = 100
+    #: two-phase training: phase 1 length (not given; ~5% of the run)
     phase1_episodes: int = 2000
+    #: phase 1 limits an option's steps (paper: "we limit", value not given)
     phase1_option_steps: int = 30
+    #: Huber TD loss (the squared loss diverged at this replay ratio)
     loss_function: LossFunction = LossFunction.smooth_l1
+    #: gradient-norm clip (same reason)
     max_grad_norm: Any = 10.0
+    #: standardise place cells by their exploration mean/std (not in paper)
     normalize_inputs: bool = True
+    #: ... and clip them to +-5 std (ICA tails; null: no clip)
     input_clip: Any = 5.0
+    #: Gaussian noise on the place cells of replayed transitions, in exploration std: the cache's
+    #: interpolation differs from the live network by 0.1-0.2 std on average (not in the paper; 0:
+    #: none)
     input_noise: float = 0.2
+    #: training observations: cache (the real place-cell network on a pose grid, interpolated) or
+    #: live (render + encode every step); the final evaluation always runs live
     encoding: Encoding = Encoding.cache
+    #: pose-grid step (x 8 compass headings); step size is 0.2
     cache_spacing: float = 0.25
+    #: H_DQN bootstraps with gamma^M, M = the option's decisions (Eq. 4)
     smdp: bool = True
+    #: H_DQN never picks the node it is in (a one-step "stay" option)
     mask_current_node: bool = True
+    #: a timed-out option fails: terminal for H_DQN, ends the episode ("the episode terminates
+    #: without a positive reward", Sec. 5.4.1)
     timeout_ends_episode: bool = True
+    #: the decision entering a node is stored again with that node as its subgoal (hindsight
+    #: experience replay; not in the paper)
     hindsight: int = 1
+    #: a compass move repeats up to 8 steps, stopping when the PC-GWR node changes (frame-skip, Mnih
+    #: et al. 2015; not in the paper)
     action_repeat: int = 8
+    #: gamma per L_DQN decision; M in gamma^M counts decisions
     discount_unit: RepeatUnit = RepeatUnit.decision
+    #: option_steps and phase1_option_steps count L_DQN decisions
     option_unit: RepeatUnit = RepeatUnit.decision
+    #: the -0.05 high-level state change: once per option that ends in another node than it started
+    #: in (step: every node change)
     node_change_per: NodeChangePer = NodeChangePer.option
+    #: the target's node, learned as the node the robot is in when it reaches the target: an option
+    #: towards it ends at the target
     target_subgoal: bool = True
+    #: ... but an option from another node ends on entering that node
     target_entry: bool = True
+    #: H_DQN picks only map neighbours of its node (PC-GWR edges; the paper's H_DQN learns
+    #: reachability from failed options)
     neighbour_subgoals: bool = True
+    #: ... and not the node the robot came from (no ping-pong)
     no_return: bool = True
+    #: L_DQN never reverses its last move (no two-step loops at borders)
     no_reverse: bool = True
+    #: H_DQN: 30 place cells -> one Q-value per subgoal (Eq. 6)
     high: LevelConfig = field(
         default_factory=lambda: LevelConfig(
+            # Figure 8b's layer sizes are not in the text
             hidden=[64, 64],
+            # Adam learning rate (paper)
             lr=5e-4,
+            # replay memory D_H (paper)
             buffer_size=3000,
+            # 4 x the paper's 32 ...
             batch_size=128,
+            # ... every 4th option transition: 32 samples per transition
             updates_per_transition=0.25,
+            # C: optimiser steps between target copies (not given)
             target_update=25,
+            # over the rest of training, counted from phase 2
             eps_anneal_episodes=42000,
         )
     )
+    #: L_DQN: 30 place cells + one-hot subgoal -> 8 Q-values (Eq. 7)
     low: LevelConfig = field(
         default_factory=lambda: LevelConfig(
+            # Figure 8b's layer sizes are not in the text
             hidden=[128, 128],
+            # Adam learning rate (paper)
             lr=1e-4,
+            # replay memory D_L (paper)
             buffer_size=8000,
+            # 8 x the paper's 32 ...
             batch_size=256,
+            # ... every 8th decision: 32 samples per decision (paper)
             updates_per_transition=0.125,
+            # C: optimiser steps between target copies (not given)
             target_update=1000,
+            # over the duration of training (paper)
             eps_anneal_episodes=44000,
         )
     )
+    #: the agent's own rewards
     rewards: AgentRewardsConfig = field(default_factory=AgentRewardsConfig)
+    #: greedy evaluation every this many training episodes (and at 0)
     eval_every: int = 500
+    #: greedy episodes from the fixed start per evaluation (random compass headings; on the training
+    #: env)
     eval_episodes: int = 64
+    #: ... and from fixed random starts (a seed of their own): the run keeps the policy best on
+    #: these as its result (0: the last policy)
     validation_episodes: int = 64
+    #: greedy episodes per setting of the final evaluation (live chain and cache, fixed and random
+    #: starts)
     final_eval_episodes: int = 256
+    #: training episodes between checkpoints (and at the end)
     checkpoint_every: int = 500
+    #: continue from the agent's checkpoints if there are any
     resume: bool = True
+    #: converged: reward stays within 10% of its final plateau ...
     convergence_tol: float = 0.1
+    #: ... the mean of the last 5 evaluations ...
     convergence_window: int = 5
+    #: ... whose success rate is at least 90% (else: not converged)
     success_threshold: float = 0.9
+    #: training points shown in Table 1 (paper: 0.2K ... 40K)
     table1_columns: int = 6
+    #: the global seed: network init, replay, start poses
     seed: int = 0
-
-
-@dataclass
-class PathsConfig:
-    cache_dir: str = "outputs/cache"
-    rebuild_damaged: bool = False
-
-
-@dataclass
-class TrackingConfig:
-    mode: TrackingMode = TrackingMode.offline
-    project: str = "navhrl"
-    entity: Any = None
-    group: Any = None
-    tags: list = field(default_factory=list)
-
-
-@dataclass
-class PipelineConfig:
-    baseline_agent: Any = "ddqn"
-    parallel: bool = True
-
-
-@dataclass
-class NavhrlConfig:
-    stage: Stage = Stage.all
-    device: str = "cpu"
-    threads: Any = None
-    seed: int = 0
-    progress: bool = True
-    world: WorldConfig = MISSING
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    env: EnvConfig = field(default_factory=EnvConfig)
-    explore: ExploreConfig = MISSING
-    encoder: EncoderConfig = MISSING
-    map: MapConfig = MISSING
-    agent: AgentConfig = MISSING
-    paths: PathsConfig = field(default_factory=PathsConfig)
-    tracking: TrackingConfig = field(default_factory=TrackingConfig)
-    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
-
-
-def layout_fields(cfg: Any) -> dict[str, Any]:
-    """The geometry a ``world`` config describes (keyword fields of :meth:`Layout.from_config`):
-    a registered layout, with any geometry field that is set overriding it (``layout: custom``
-    needs at least ``boundary``)."""
-    fields = ("boundary", "walls", "boxes", "start", "target")
-    given = {k: cfg[k] for k in fields if cfg.get(k) is not None}
-    if cfg.layout in LAYOUTS:
-        base = LAYOUTS[cfg.layout]
-        merged = {
-            "name": base.name,
-            "boundary": base.boundary,
-            "walls": base.walls,
-            "boxes": base.boxes,
-            "start": base.start,
-            "target": base.target,
-        }
-    elif cfg.layout == "custom":
-        if "boundary" not in given:
-            raise ValueError("world.layout=custom needs world.boundary: [[x, y], ...]")
-        merged = {"name": "custom"}
-    else:
-        raise ValueError(
-            f"unknown world layout {cfg.layout!r}; known layouts: {sorted(LAYOUTS)} or 'custom'"
-        )
-    merged.update({k: list(v) if not isinstance(v, tuple) else v for k, v in given.items()})
-    return merged
-
-
-def layout_from_config(cfg: Any) -> Layout:
-    """A :class:`Layout` from a ``world`` config (:func:`layout_fields`)."""
-    return Layout.from_config(layout_fields(cfg))
-
-
-def register_configs() -> None:
-    """Register the schemas with Hydra's ConfigStore (``navhrl_schema``)."""
-    cs = ConfigStore.instance()
-    cs.store(name="navhrl_schema", node=NavhrlConfig)
