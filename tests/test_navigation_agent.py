@@ -144,34 +144,47 @@ def test_learn_spends_the_credit_in_whole_batches() -> None:
     assert learner.credit == pytest.approx(1.2) and len(learner.buffer) == 20
 
 
+def _replay_learner(size: str) -> DoubleDQN:
+    """A learner with standardised inputs, input noise, a mask at s' and a target copy every
+    5 updates: H_DQN at toy size, or L_DQN at the default recipe's size (batch 256)."""
+    torch.manual_seed(0)
+    if size == "toy":
+        net, keys, batch = H_DQN(3, 4, hidden=(8,)), ["place_cells"], 4
+    else:
+        net, keys, batch = L_DQN(3, 4, 4, hidden=(128, 128)), ["place_cells", "subgoal"], 256
+    net.norm.set(torch.tensor([0.1, -0.2, 0.3]), torch.tensor([0.5, 1.5, 2.0]), clip=2.0)
+    return DoubleDQN(
+        net, keys, 4, lr=1e-2, gamma=GAMMA, buffer_size=4096, batch_size=batch, warmup=batch,
+        updates_per_transition=0.7 * 4 / batch, target_update=4, max_grad_norm=1.0, seed=5,
+        loss_function="smooth_l1", action_mask_key="action_mask",
+        input_noise={"place_cells": torch.full((3,), 0.3)},
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("size", ["toy", "recipe"])
 @pytest.mark.parametrize("options", [False, True])
-def test_learn_on_replayed_features_equals_an_update_per_mini_batch(options) -> None:
+def test_learn_on_replayed_features_equals_an_update_per_mini_batch(options, size) -> None:
     """``learn`` computes the sample's input features once and the target's Q-values once per
-    run between target copies: its networks equal, to the bit, those of ``update`` on each
-    mini-batch of the same sample, across target copies inside one call."""
-
-    def learner():
-        torch.manual_seed(0)
-        net = H_DQN(3, 4, hidden=(8,))
-        net.norm.set(torch.tensor([0.1, -0.2, 0.3]), torch.tensor([0.5, 1.5, 2.0]), clip=2.0)
-        return DoubleDQN(
-            net, ["place_cells"], 4, lr=1e-2, gamma=GAMMA, buffer_size=64, batch_size=4,
-            warmup=4, updates_per_transition=0.7, target_update=4, max_grad_norm=1.0, seed=5,
-            loss_function="smooth_l1", action_mask_key="action_mask",
-            input_noise={"place_cells": torch.full((3,), 0.3)},
-        )  # fmt: skip
-
-    td = _batch(10, torch.tensor([1, 3, 10, 25, 2] * 2) if options else None)
-    td["next", "action_mask"] = torch.rand(10, 4, generator=torch.Generator().manual_seed(3)) > 0.4
+    run between target copies (on up to 5 mini-batches at once): its networks equal, to the
+    bit, those of ``update`` on each mini-batch of the same sample, across target copies inside
+    one call; at toy size and at the recipe's (L_DQN 128 x 128, batches of 256)."""
+    fused, reference = _replay_learner(size), _replay_learner(size)
+    n = 10 * fused.batch_size // 4
+    td = _batch(n, torch.tensor([1, 3, 10, 25, 2] * (n // 5)) if options else None)
+    td["next", "action_mask"] = torch.rand(n, 4, generator=torch.Generator().manual_seed(3)) > 0.4
     td["next", "action_mask"][:, 0] = True
-    fused, reference = learner(), learner()
+    if size == "recipe":
+        g = torch.Generator().manual_seed(4)
+        for key in ("subgoal", ("next", "subgoal")):
+            td[key] = torch.nn.functional.one_hot(torch.randint(4, (n,), generator=g), 4).float()
+    size = fused.batch_size
     for _ in range(3):
         fused.extend(td.clone())
         reference.extend(td.clone())
         assert fused.learn() == 7
-        samples = reference._with_noise(reference.buffer.sample(7 * 4))
+        samples = reference._with_noise(reference.buffer.sample(7 * size))
         for i in range(7):
-            reference.update(samples[4 * i : 4 * i + 4])
+            reference.update(samples[size * i : size * (i + 1)])
         reference.credit -= 7
     assert fused.target.counter == reference.target.counter and fused.updates == 21
     for net in ("qnet", "target_qnet"):
@@ -179,9 +192,17 @@ def test_learn_on_replayed_features_equals_an_update_per_mini_batch(options) -> 
             list(getattr(fused, net).parameters()),
             list(getattr(reference, net).parameters()),
         )
-        assert len(mine) == 4 and all(torch.equal(a, b) for a, b in zip(mine, theirs, strict=True))
+        assert len(mine) >= 4 and all(torch.equal(a, b) for a, b in zip(mine, theirs, strict=True))
     # copied after updates 5, 10, 15 and 20: the target is one update behind
     assert not torch.equal(fused.qnet.net[0].weight, fused.target_qnet.net[0].weight)
+
+
+def test_a_target_counter_beyond_the_interval_is_a_clear_error() -> None:
+    learner = _replay_learner("toy")
+    state = learner.state_dict()
+    state["target_counter"] = 9
+    with pytest.raises(ValueError, match=r"target-copy counter is 9, outside 0\.\.4"):
+        _replay_learner("toy").load_state_dict(state)
 
 
 def test_input_noise_perturbs_replayed_cells_by_the_given_std_and_resumes() -> None:

@@ -3,11 +3,11 @@
 Each dataclass field is a key of the composed config, with its default and a ``#:`` comment that
 says what it does (the paper's value, or why navhrl deviates). The files under ``conf/`` select
 and combine: the ``experiment`` files change sizes and schedules, ``agent=paper`` / ``ddqn`` and
-the ``ablation`` and ``paradigm`` files change a recipe; the default groups set nothing, so a
-default lives here alone. A typo in a key (``explore.turnig_frames=10``) is an error that names
-it; settings with a fixed set of values are typed by the enums of :mod:`navhrl.choices`, so Hydra
-rejects any other value when it composes the config. ``navhrl --cfg job`` prints the composed
-config.
+the ``ablation`` and ``paradigm`` files change a recipe; the default groups set nothing (the
+paper world's file writes out its layout's geometry, navhrl/envs/layouts.py), so a default lives
+here alone. A typo in a key (``explore.turnig_frames=10``) is an error that names it; settings
+with a fixed set of values are typed by the enums of :mod:`navhrl.choices`, so Hydra rejects any
+other value when it composes the config. ``navhrl --cfg job`` prints the composed config.
 """
 
 from __future__ import annotations

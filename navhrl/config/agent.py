@@ -23,7 +23,7 @@ class LevelConfig:
     buffer_size: int = 8000
     #: mini-batch size (paper: 32)
     batch_size: int = 32
-    #: C: optimiser steps between target-network copies (not given)
+    #: C: the target network is copied every C + 1 optimiser steps (not given)
     target_update: int = 1000
     #: epsilon-greedy from 1 ... (paper)
     eps_init: float = 1.0
@@ -206,7 +206,7 @@ class AgentConfig:
             batch_size=128,
             # ... every 4th option transition: 32 samples per transition
             updates_per_transition=0.25,
-            # C: optimiser steps between target copies (not given)
+            # C: a target copy every C + 1 optimiser steps (not given)
             target_update=25,
             # over the rest of training, counted from phase 2
             eps_anneal_episodes=42000,
@@ -225,7 +225,7 @@ class AgentConfig:
             batch_size=256,
             # ... every 8th decision: 32 samples per decision (paper)
             updates_per_transition=0.125,
-            # C: optimiser steps between target copies (not given)
+            # C: a target copy every C + 1 optimiser steps (not given)
             target_update=1000,
             # over the duration of training (paper)
             eps_anneal_episodes=44000,

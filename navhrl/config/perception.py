@@ -88,7 +88,8 @@ class EncoderConfig:
 
 @dataclass
 class GWRConfig:
-    """GWR constants (Marsland et al. 2002; Section 3.3); ``a_T`` is chosen by the size search
+    """GWR constants (Marsland et al. 2002; Section 3.3). The paper gives none: these are the
+    values of public GWR codes; ``a_T`` is chosen by the size search
     (:mod:`navhrl.modules.gwr_size`)."""
 
     #: firing threshold: insert only at well-trained (habituated) winners

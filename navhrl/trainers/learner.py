@@ -8,7 +8,8 @@
 * ``DQNLoss(double_dqn=True, delay_value=True)`` with a TD(0) value estimator of discount
   ``gamma``: the online network picks ``argmax_a' Q(s', a'; theta)``, the target network
   evaluates it, ``y = r + gamma^n * (1 - terminated) * Q(s', a*; theta^-)``;
-* the target network copied from the online one every ``target_update`` optimiser steps
+* the target network copied from the online one every ``target_update + 1`` optimiser steps
+  (TorchRL 0.14's ``HardUpdate`` copies on the step that finds its counter at the interval)
   (``HardUpdate``), an Adam optimiser, and a ``TensorDictReplayBuffer`` over a
   ``LazyTensorStorage`` with its own generator.
 
@@ -70,7 +71,8 @@ class DoubleDQN:
         gamma: discount (paper: 0.99).
         buffer_size: replay memory capacity (paper: 3000 high, 8000 low).
         batch_size: mini-batch size (paper: 32).
-        target_update: optimiser steps between target-network copies (``C``).
+        target_update: ``HardUpdate``'s interval ``C``: a copy every ``C + 1`` optimiser
+            steps.
         eps_init, eps_end, eps_anneal: epsilon-greedy schedule (paper: 1 -> 0.1).
         updates_per_transition: replay ratio (Algorithm 1: 1).
         warmup: transitions in memory before learning starts (default: ``batch_size``).
@@ -139,7 +141,9 @@ class DoubleDQN:
         self.max_grad_norm = max_grad_norm
         #: compute a sample's input features once per :meth:`learn` (a ``QNet`` only); False:
         #: every mini-batch through :meth:`update` (the same updates, slower)
-        self.replayed_features = isinstance(self.qnet, QNet)
+        self.replayed_features = (
+            isinstance(self.qnet, QNet) and type(self.qnet).forward is QNet.forward
+        )
         self.credit = 0.0
         self.updates = 0
         self.transitions = 0
@@ -332,7 +336,13 @@ class DoubleDQN:
         self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"])
         self.egreedy.load_state_dict(state["egreedy"])
-        self.target.counter = int(state["target_counter"])
+        counter, interval = int(state["target_counter"]), self.target.value_network_update_interval
+        if not 0 <= counter <= interval:
+            raise ValueError(
+                f"the checkpoint's target-copy counter is {counter}, outside 0..{interval} "
+                "(target_update): it was written with another target_update"
+            )
+        self.target.counter = counter
         self.credit = float(state["credit"])
         self.updates = int(state["updates"])
         self.transitions = int(state["transitions"])
