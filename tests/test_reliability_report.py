@@ -54,4 +54,4 @@ def test_plain_values_are_unchanged(tmp_path) -> None:
     result = build_report([tmp_path], tmp_path / "report")
     md = Path(result["markdown"]).read_text()
     assert "## Table 1 (HRL-14, seed 7)" in md
-    assert "| HRL-14 | 14 | 1 | 1/1 | 0.4k ± 0.0k | 1.50 ± 0.00 | 400.0 ± 0.0 |" in md
+    assert "| HRL-14 | 14 | 1 | 1/1 | 0.4k ± 0.0k | - (0/1) | 1.50 ± 0.00 | 400.0 ± 0.0 |" in md

@@ -10,11 +10,19 @@ from pathlib import Path
 import pytest
 
 from navhrl.report import aggregate, build_report, find_runs
+from navhrl.report.table2 import ordering
 from navhrl.tracking import Tracker
 
 
 def _nav_run(
-    folder: Path, paradigm: str, seed: int, conv, reward: float, length: float, random=None
+    folder: Path,
+    paradigm: str,
+    seed: int,
+    conv,
+    reward: float,
+    length: float,
+    random=None,
+    validation=(0.0, 0.0, 0.0),
 ) -> None:
     folder.mkdir(parents=True)
     subgoals = int(paradigm.split("-")[1]) if paradigm.startswith("HRL") else 0
@@ -35,17 +43,21 @@ def _nav_run(
     (folder / "summary.json").write_text(json.dumps(summary))
     with (folder / "learning_curve.csv").open("w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["episode", "reward", "success"])
-        for episode in (0, 500, 1000):
-            writer.writerow([episode, reward * episode / 1000, float(episode == 1000)])
+        writer.writerow(["episode", "reward", "success", "val_success"])
+        for episode, val in zip((0, 500, 1000), validation, strict=True):
+            writer.writerow([episode, reward * episode / 1000, float(episode == 1000), val])
 
 
 @pytest.fixture()
 def sweep(tmp_path) -> Path:
-    _nav_run(tmp_path / "0" / "navigate-hrl", "HRL-14", 0, 400, 1.6, 420.0, random=0.9)
-    _nav_run(tmp_path / "1" / "navigate-hrl", "HRL-14", 1, 600, 1.8, 380.0, random=0.7)
+    hrl14 = {"random": 0.9, "validation": (0.0, 0.95, 1.0)}
+    _nav_run(tmp_path / "0" / "navigate-hrl", "HRL-14", 0, 400, 1.6, 420.0, **hrl14)
+    hrl14 = {"random": 0.7, "validation": (0.1, 0.89, 0.9)}
+    _nav_run(tmp_path / "1" / "navigate-hrl", "HRL-14", 1, 600, 1.8, 380.0, **hrl14)
     _nav_run(tmp_path / "2" / "navigate-hrl", "HRL-6", 0, None, -0.2, 900.0)
-    _nav_run(tmp_path / "3" / "navigate-ddqn", "D-DQN", 0, None, 0.0, 1000.0)
+    _nav_run(
+        tmp_path / "3" / "navigate-ddqn", "D-DQN", 0, None, 0.0, 1000.0, validation=(0, 0.9, 1)
+    )
     return tmp_path
 
 
@@ -62,13 +74,22 @@ def test_table2_means_and_spreads_over_seeds(sweep) -> None:
     assert hrl["paper_convergence_episodes"] == 27_600
     assert rows["HRL-6"]["converged_runs"] == 0
     assert math.isnan(rows["HRL-6"]["convergence_episodes"][0])
+    # first validation >= 90%: 500 and 1000 (0.89 is not enough), D-DQN 500, HRL-6 never
+    assert hrl["validated_runs"] == 2 and hrl["first_validation_episodes"] == (750.0, 250.0)
+    assert rows["D-DQN"]["first_validation_episodes"] == (500.0, 0.0)
+    assert rows["HRL-6"]["validated_runs"] == 0
+    assert ordering(list(rows.values())) == (
+        "By the first validation >= 90% (mean over the runs that reached it): D-DQN (0.5k) < "
+        "HRL-14 (0.8k); never: HRL-6. Every HRL paradigm before D-DQN: no."
+    )
 
 
 def test_report_writes_the_page_and_skips_its_own_folder(sweep) -> None:
     result = build_report([sweep], sweep / "report")
     assert result["navigation_runs"] == 4
     table = (sweep / "report" / "table2.md").read_text()
-    cells = ["HRL-14", "14", "2", "2/2", "0.5k ± 0.1k", "1.70 ± 0.10", "400.0 ± 20.0"]
+    cells = ["HRL-14", "14", "2", "2/2", "0.5k ± 0.1k", "0.8k ± 0.2k (2/2)", "1.70 ± 0.10"]
+    cells += ["400.0 ± 20.0"]
     assert "| " + " | ".join([*cells, "1.00 ± 0.00", "0.80 ± 0.10"]) + " |" in table
     page = (sweep / "report" / "index.html").read_text()
     assert "src='figure9.png'" in page and (sweep / "report" / "figure9.png").stat().st_size > 0

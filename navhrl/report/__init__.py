@@ -3,8 +3,9 @@ aggregated into one static page that opens offline.
 
 * Figure 9: greedy evaluation reward vs training episodes, mean and spread (min-max band,
   standard deviation as a darker band) over seeds per paradigm, with the success rate;
-* Table 2: convergence episodes, final reward, average trajectory length per paradigm (mean +-
-  std over seeds; markdown and CSV), next to the paper's numbers;
+* Table 2 (:mod:`navhrl.report.table2`): convergence episodes, first validation >= 90%, final
+  reward, average trajectory length and success per paradigm (mean +- std over seeds; markdown
+  and CSV), next to the paper's numbers, and the paradigms' order by the first validation;
 * Table 1: H_DQN's subgoal per PC-GWR node during training (the first HRL-14 run, else the first
   HRL run);
 * Figures 4-7 and 10 of the earlier stages (the first run that has them).
@@ -19,12 +20,9 @@ from __future__ import annotations
 import argparse
 import csv
 import html
-import io
 import json
-import math
 import re
 import shutil
-import statistics
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -32,18 +30,18 @@ from typing import Any
 import numpy as np
 
 from navhrl.io import atomic_write_text
+from navhrl.report.table2 import (
+    PAPER_TABLE2,
+    TABLE2_HEADER,
+    aggregate,
+    ordering,
+    paradigm_order,
+    table2_cells,
+    table2_csv,
+)
 from navhrl.viz import save_figure
 
-__all__ = ["find_runs", "aggregate", "build_report", "report_main", "PAPER_TABLE2"]
-
-#: Table 2 of the paper: paradigm -> (convergence episodes, reward, avg. trajectory length);
-#: D-DQN is the converged row (75.0k episodes; after 44k: reward -0.1, length 875.3)
-PAPER_TABLE2: dict[str, tuple[float, float, float]] = {
-    "HRL-6": (34_700, 1.85, 450.3),
-    "HRL-14": (27_600, 1.7, 426.7),
-    "HRL-30": (39_200, 1.4, 510.8),
-    "D-DQN": (75_000, 2.0, 370.6),
-}
+__all__ = ["PAPER_TABLE2", "aggregate", "build_report", "find_runs", "report_main"]
 
 #: stage figures shown on the page: file -> caption
 STAGE_FIGURES = {
@@ -60,14 +58,6 @@ def _read_curve(path: Path) -> list[dict[str, float]]:
         return []
     with path.open() as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def _paradigm_order(name: str) -> tuple[int, int, str]:
-    """HRL-<n> by subgoals, then any other name (the baseline) in alphabetical order."""
-    number = name.split("-", 1)[1] if name.startswith("HRL-") else ""
-    if number.isdigit():
-        return 0, int(number), name
-    return 1, 0, name
 
 
 def find_runs(folders: Sequence[str | Path]) -> dict[str, list[dict[str, Any]]]:
@@ -98,99 +88,6 @@ def find_runs(folders: Sequence[str | Path]) -> dict[str, list[dict[str, Any]]]:
     return runs
 
 
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    values = [v for v in values if v is not None and math.isfinite(v)]
-    if not values:
-        return math.nan, math.nan
-    return statistics.fmean(values), statistics.pstdev(values) if len(values) > 1 else 0.0
-
-
-def aggregate(nav_runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Table 2 per paradigm: mean and std over seeds of each run's Table 2 columns (success:
-    the final evaluation's, through the live chain, from the fixed start and from random
-    starts; a run without the random-start figure is left out of that mean)."""
-    groups: dict[str, list[dict[str, Any]]] = {}
-    for run in nav_runs:
-        groups.setdefault(run["paradigm"], []).append(run)
-    rows = []
-    for name in sorted(groups, key=_paradigm_order):
-        group = groups[name]
-        t2 = [r["table2"] for r in group]
-        conv = [t["convergence_episode"] for t in t2 if t["convergence_episode"] is not None]
-        paper = PAPER_TABLE2.get(name, (math.nan, math.nan, math.nan))
-        rows.append(
-            {
-                "paradigm": name,
-                "subgoals": t2[0]["subgoals"],
-                "runs": len(group),
-                "seeds": sorted({r.get("seed") for r in group}, key=str),
-                "episodes": min(t["episodes"] for t in t2),
-                "converged_runs": len(conv),
-                "convergence_episodes": _mean_std([float(c) for c in conv]),
-                "final_reward": _mean_std([t["final_reward"] for t in t2]),
-                "avg_trajectory_length": _mean_std([t["avg_trajectory_length"] for t in t2]),
-                "success_rate": _mean_std([t["success_rate"] for t in t2]),
-                "success_rate_random_starts": _mean_std(
-                    [t.get("success_rate_random_starts") for t in t2]
-                ),
-                "paper_convergence_episodes": paper[0],
-                "paper_reward": paper[1],
-                "paper_avg_trajectory_length": paper[2],
-            }
-        )
-    return rows
-
-
-def _fmt(ms: tuple[float, float], digits: int = 2) -> str:
-    mean, std = ms
-    if not math.isfinite(mean):
-        return "-"
-    return f"{mean:.{digits}f} ± {std:.{digits}f}"
-
-
-def _k(episodes: float) -> str:
-    return "-" if not math.isfinite(episodes) else f"{episodes / 1000:.1f}k"
-
-
-TABLE2_HEADER = (
-    "Paradigm",
-    "Subgoals",
-    "Runs",
-    "Converged",
-    "Convergence episodes",
-    "Reward",
-    "Avg. trajectory length",
-    "Success",
-    "Success, random starts",
-    "Episodes",
-    "Paper: convergence / reward / length",
-)
-
-
-def _table2_cells(row: dict[str, Any]) -> list[str]:
-    conv = row["convergence_episodes"]
-    conv_text = "-" if not math.isfinite(conv[0]) else f"{_k(conv[0])} ± {_k(conv[1])}"
-    paper = (
-        f"{_k(row['paper_convergence_episodes'])} / {row['paper_reward']:g} / "
-        f"{row['paper_avg_trajectory_length']:g}"
-        if math.isfinite(row["paper_reward"])
-        else "-"
-    )
-    return [
-        row["paradigm"],
-        str(row["subgoals"]),
-        str(row["runs"]),
-        f"{row['converged_runs']}/{row['runs']}",
-        conv_text,
-        _fmt(row["final_reward"]),
-        _fmt(row["avg_trajectory_length"], 1),
-        _fmt(row["success_rate"]),
-        _fmt(row["success_rate_random_starts"]),
-        str(row["episodes"]),
-        paper,
-    ]
-
-
 _MD_SPECIAL = re.compile(r"([\\`*_\[\]|])")
 
 
@@ -213,40 +110,7 @@ def _markdown_table(header: Sequence[Any], rows: list[Sequence[Any]]) -> str:
 
 
 def table2_markdown(rows: list[dict[str, Any]]) -> str:
-    return _markdown_table(TABLE2_HEADER, [_table2_cells(r) for r in rows])
-
-
-def table2_csv(rows: list[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    fields = [
-        "paradigm",
-        "subgoals",
-        "runs",
-        "converged_runs",
-        "convergence_episodes_mean",
-        "convergence_episodes_std",
-        "final_reward_mean",
-        "final_reward_std",
-        "avg_trajectory_length_mean",
-        "avg_trajectory_length_std",
-        "success_rate_mean",
-        "success_rate_std",
-        "success_rate_random_starts_mean",
-        "success_rate_random_starts_std",
-        "episodes",
-        "paper_convergence_episodes",
-        "paper_reward",
-        "paper_avg_trajectory_length",
-    ]
-    writer = csv.DictWriter(buf, fieldnames=fields)
-    writer.writeheader()
-    for r in rows:
-        out = {k: r[k] for k in fields if k in r}
-        means = ("convergence_episodes", "final_reward", "avg_trajectory_length", "success_rate")
-        for k in (*means, "success_rate_random_starts"):
-            out[f"{k}_mean"], out[f"{k}_std"] = r[k]
-        writer.writerow(out)
-    return buf.getvalue()
+    return _markdown_table(TABLE2_HEADER, [table2_cells(r) for r in rows])
 
 
 def _curves(group: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray]:
@@ -287,7 +151,7 @@ def figure9(nav_runs: list[dict[str, Any]]):
     if runs and all("val_success" in r["curve"][0] for r in runs):
         keys.append("val_success")
     fig, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 4.2))
-    for i, name in enumerate(sorted(groups, key=_paradigm_order)):
+    for i, name in enumerate(sorted(groups, key=paradigm_order)):
         color = f"C{i}"
         for ax, key in zip(axes, keys, strict=True):
             episodes, values = _curves(groups[name], key)
@@ -388,7 +252,7 @@ def _markdown_page(nav, rows, files, table1, t1, metrics, sources) -> str:
     md = ["# navhrl results", ""]
     md += [f"Runs aggregated: {len(nav)} navigation runs from {len(sources)} stage folders.", ""]
     if rows:
-        md += ["## Table 2", "", table2_markdown(rows), ""]
+        md += ["## Table 2", "", table2_markdown(rows), "", _md(ordering(rows)), ""]
     if "figure9.png" in files:
         md += ["## Figure 9", "", "![Figure 9](figure9.png)", ""]
     if table1:
@@ -414,9 +278,12 @@ def _html_page(nav, rows, files, table1, t1, metrics, sources) -> str:
     if rows:
         parts += [
             "<h2>Table 2</h2>",
-            _html_table(TABLE2_HEADER, [_table2_cells(r) for r in rows]),
+            _html_table(TABLE2_HEADER, [table2_cells(r) for r in rows]),
             "<p>Mean ± std over runs. Converged: runs whose evaluation reward settled within "
-            "10% of its final plateau with a success rate of at least 90%.</p>",
+            "10% of its final plateau with a success rate of at least 90%. First validation: "
+            "the first evaluation that reached the target from at least 90% of the 64 "
+            "validation starts (runs that did / runs).</p>",
+            f"<p>{_h(ordering(rows))}</p>",
         ]
     if table1:
         header, body = _markdown_table_to_rows(table1)
