@@ -16,7 +16,7 @@ runs at least one low-level step. It ends when a step ends in node ``g`` (reache
 episode ends (target, collision, ``max_steps``), or after ``option_steps`` (100) steps without
 reaching ``g``. Its high-level transition is ``(s_0, g, R, s_M)`` with
 ``R = sum_{k<M} gamma^k r^e_k``. The bootstrap of ``Q_H(s_M, .)`` is discounted by ``gamma^M``
-(``smdp=True``, the default and what issue 5 specifies: the semi-MDP form of Eq. 4,
+(``smdp=True``, the default: the semi-MDP form of Eq. 4,
 ``steps_to_next_obs = M``; see :mod:`navhrl.trainers.learner`), or by ``gamma`` once per option as
 Eq. 6 is printed (``smdp=False``, ``steps_to_next_obs = 1``). With ``gamma^M`` the target's +2
 after ~400 steps is worth ``2 * 0.99^400 = 0.04`` at the start, less than the -0.05 node-change
