@@ -9,9 +9,9 @@
   ``gamma``: the online network picks ``argmax_a' Q(s', a'; theta)``, the target network
   evaluates it, ``y = r + gamma^n * (1 - terminated) * Q(s', a*; theta^-)``;
 * the target network copied from the online one every ``target_update + 1`` optimiser steps
-  (TorchRL 0.14's ``HardUpdate`` copies on the step that finds its counter at the interval)
-  (``HardUpdate``), an Adam optimiser, and a ``TensorDictReplayBuffer`` over a
-  ``LazyTensorStorage`` with its own generator.
+  (TorchRL 0.14's ``HardUpdate`` copies on the step that finds its counter at the interval),
+  an Adam optimiser, and a ``TensorDictReplayBuffer`` over a ``LazyTensorStorage`` with its own
+  generator.
 
 Options (the high level, Eq. 4/6): a transition that took ``M`` low-level steps carries
 ``steps_to_next_obs = M``. TorchRL's ``TD0Estimator.value_estimate`` reads that key and discounts
