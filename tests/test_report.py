@@ -124,13 +124,11 @@ def test_tracker_mode_typo_is_an_error(tmp_path) -> None:
 
 
 def test_curves_of_runs_evaluated_at_different_episodes_are_interpolated() -> None:
-    from navhrl.report import _curves
+    from navhrl.stages.navigate_figures import curves_on_common_grid
 
-    run_a = {"curve": [{"episode": e, "reward": r} for e, r in ((0, 0.0), (500, 1.0), (1000, 2.0))]}
-    run_b = {
-        "curve": [{"episode": e, "reward": r} for e, r in ((0, 0.0), (510, 0.51), (990, 0.99))]
-    }
-    episodes, values = _curves([run_a, run_b], "reward")
+    run_a = [{"episode": e, "reward": r} for e, r in ((0, 0.0), (500, 1.0), (1000, 2.0))]
+    run_b = [{"episode": e, "reward": r} for e, r in ((0, 0.0), (510, 0.51), (990, 0.99))]
+    episodes, values = curves_on_common_grid([run_a, run_b], "reward")
     # run a's grid up to the shorter run's end, and that end: the last evaluations stay in
     assert episodes.tolist() == [0, 500, 990]
     assert values[:, 1] == pytest.approx([1.0, 0.5])
@@ -159,3 +157,34 @@ def test_figure9_shows_the_validation_starts_and_the_kept_policy() -> None:
         li for li in twin.get_lines() if li.get_label() == "success rate, validation starts"
     )
     assert line.get_ydata().tolist() == [0.1, 0.9, 0.5]
+
+
+def test_the_report_words_the_stage_metrics_as_the_stages_do() -> None:
+    from navhrl.report import _stage_metrics
+    from navhrl.stages.cells_analysis import cells_headline
+    from navhrl.stages.maps_analysis import maps_headline
+
+    cells = {
+        "place_cells": {
+            "position_error_knn": 0.404,
+            "heading_error_deg_knn": 91.25,
+            "H_dir_median": 0.981,
+            "H_pos_median": 0.505,
+        }
+    }
+    maps = {
+        "pc_gwr": {"nodes": 14, "localization_error_median": 7.44, "chance_error_median": 20.31},
+        "hd_gwr": {"nodes": 8, "orientation_error_deg_median": 19.36},
+    }
+    assert cells_headline(cells) == [
+        (
+            "place_cells",
+            "k-NN position error 0.40, heading error 91.2 deg, median H_dir 0.98 / H_pos 0.51",
+        )
+    ]
+    assert maps_headline(maps) == [
+        ("PC-GWR", "14 nodes, localization error median 7.4 (chance 20.3)"),
+        ("HD-GWR", "8 nodes, orientation error median 19.4 deg"),
+    ]
+    runs = {"cells": [{"metrics": cells}], "maps": [{"metrics": maps}]}
+    assert _stage_metrics(runs) == cells_headline(cells) + maps_headline(maps)

@@ -27,8 +27,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from navhrl.io import atomic_write_text
 from navhrl.report.table2 import (
     PAPER_TABLE2,
@@ -39,6 +37,9 @@ from navhrl.report.table2 import (
     table2_cells,
     table2_csv,
 )
+from navhrl.stages.cells_analysis import cells_headline
+from navhrl.stages.maps_analysis import maps_headline
+from navhrl.stages.navigate_figures import figure9_over_seeds
 from navhrl.viz import save_figure
 
 __all__ = ["PAPER_TABLE2", "aggregate", "build_report", "find_runs", "report_main"]
@@ -113,66 +114,14 @@ def table2_markdown(rows: list[dict[str, Any]]) -> str:
     return _markdown_table(TABLE2_HEADER, [table2_cells(r) for r in rows])
 
 
-def _curves(group: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray]:
-    """The runs of a paradigm on one episode grid, ``(episodes, values [runs, points])``.
-
-    Batched training evaluates at slightly different episodes per run (the first evaluation
-    after a multiple of ``eval_every`` episodes finished), so every run is linearly interpolated
-    onto the evaluation episodes of the run with most of them, within the range all runs cover,
-    and at the end of that range (every run's final evaluation, e.g. 9000, 9001 and 9002).
-    """
-    curves = [
-        (
-            np.array([row["episode"] for row in r["curve"]]),
-            np.array([row[key] for row in r["curve"]]),
-        )
-        for r in group
-    ]
-    end = min(ep[-1] for ep, _ in curves)
-    grid = max((ep for ep, _ in curves), key=len)
-    grid = grid[grid <= end]
-    if len(grid) == 0 or grid[-1] < end:
-        grid = np.append(grid, end)
-    return grid, np.stack([np.interp(grid, ep, val) for ep, val in curves])
-
-
 def figure9(nav_runs: list[dict[str, Any]]):
-    """Figure 9: evaluation reward and success rate from the fixed start vs episodes, and the
-    success rate on the validation starts where the runs have it; the mean over seeds with the
-    min-max range and +-1 std as bands."""
-    import matplotlib.pyplot as plt
-
-    groups: dict[str, list[dict[str, Any]]] = {}
+    """Figure 9 over seeds (:func:`~navhrl.stages.navigate_figures.figure9_over_seeds`), the
+    runs grouped by paradigm in the report's order."""
+    groups: dict[str, list[list[dict[str, float]]]] = {}
     for run in nav_runs:
         if run["curve"]:
-            groups.setdefault(run["paradigm"], []).append(run)
-    keys = ["reward", "success"]
-    runs = [r for group in groups.values() for r in group]
-    if runs and all("val_success" in r["curve"][0] for r in runs):
-        keys.append("val_success")
-    fig, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 4.2))
-    for i, name in enumerate(sorted(groups, key=paradigm_order)):
-        color = f"C{i}"
-        for ax, key in zip(axes, keys, strict=True):
-            episodes, values = _curves(groups[name], key)
-            if len(episodes) == 0:
-                continue
-            mean, std = values.mean(0), values.std(0)
-            label = f"{name} ({len(groups[name])} run{'s' * (len(groups[name]) > 1)})"
-            ax.plot(episodes, mean, color=color, label=label)
-            ax.fill_between(episodes, values.min(0), values.max(0), color=color, alpha=0.12)
-            ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.25)
-    axes[0].set(xlabel="training episodes", ylabel="evaluation reward", title="Figure 9")
-    axes[1].set(xlabel="training episodes", ylabel="success rate (greedy, fixed start)")
-    if len(keys) == 3:
-        axes[2].set(xlabel="training episodes", ylabel="success rate (greedy, validation starts)")
-    for ax in axes[1:]:
-        ax.set_ylim(-0.05, 1.05)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    return fig
+            groups.setdefault(run["paradigm"], []).append(run["curve"])
+    return figure9_over_seeds({name: groups[name] for name in sorted(groups, key=paradigm_order)})
 
 
 def _first_with(runs: dict[str, list[dict[str, Any]]], name: str) -> Path | None:
@@ -191,37 +140,12 @@ def _table1_source(nav_runs: list[dict[str, Any]]) -> dict[str, Any] | None:
 
 
 def _stage_metrics(runs: dict[str, list[dict[str, Any]]]) -> list[tuple[str, str]]:
-    """Headline numbers of the earlier stages (the first run of each)."""
+    """Headline numbers of the earlier stages (the first run of each), as the stages word them."""
     out = []
     if runs.get("cells"):
-        m = runs["cells"][0]["metrics"]
-        for name in ("place_cells", "hd_cells"):
-            if name in m:
-                out.append(
-                    (
-                        name,
-                        f"k-NN position error {m[name]['position_error_knn']:.2f}, heading error "
-                        f"{m[name]['heading_error_deg_knn']:.1f} deg, median H_dir "
-                        f"{m[name]['H_dir_median']:.2f} / H_pos {m[name]['H_pos_median']:.2f}",
-                    )
-                )
+        out += cells_headline(runs["cells"][0]["metrics"])
     if runs.get("maps"):
-        m = runs["maps"][0]["metrics"]
-        pc, hd = m["pc_gwr"], m["hd_gwr"]
-        out.append(
-            (
-                "PC-GWR",
-                f"{pc['nodes']} nodes, localization error median "
-                f"{pc['localization_error_median']:.1f} (chance {pc['chance_error_median']:.1f})",
-            )
-        )
-        out.append(
-            (
-                "HD-GWR",
-                f"{hd['nodes']} nodes, orientation error median "
-                f"{hd['orientation_error_deg_median']:.1f} deg",
-            )
-        )
+        out += maps_headline(runs["maps"][0]["metrics"])
     return out
 
 

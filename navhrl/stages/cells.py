@@ -18,7 +18,14 @@ from navhrl.checkpoints import load_module, save_module
 from navhrl.io import cache_lock, write_json
 from navhrl.modules import HierarchicalSFA, IdealPlaceCells, PixelPCA
 from navhrl.modules.sfa import PAIRS
-from navhrl.stages.cells_analysis import entropies, knn_decoding_error, pose_grid, probe, separation
+from navhrl.stages.cells_analysis import (
+    cells_headline,
+    entropies,
+    knn_decoding_error,
+    pose_grid,
+    probe,
+    separation,
+)
 from navhrl.stages.cells_figures import figure5, figure6
 from navhrl.stages.common import (
     HD_ONLY,
@@ -272,5 +279,6 @@ def cells_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         "figures": ["figure5.png", "figure6.png"],
     }
     write_json(run_dir / "summary.json", summary)
-    log.info("cells: %s", metrics)
+    for name, line in cells_headline(metrics):
+        log.info("cells: %s: %s", name, line)
     return summary

@@ -26,6 +26,7 @@ __all__ = [
     "entropies",
     "separation",
     "knn_decoding_error",
+    "cells_headline",
 ]
 
 
@@ -164,3 +165,18 @@ def knn_decoding_error(
         err = torch.remainder(guess - targets[test] + math.pi, 2 * math.pi) - math.pi
         return float(err.abs().median())
     return float((neigh.mean(1) - targets[test]).norm(dim=-1).median())
+
+
+def cells_headline(metrics: dict) -> list[tuple[str, str]]:
+    """The cells stage's headline numbers (its ``summary.json`` metrics) as ``(cells, text)``
+    lines: k-NN read-out errors and the median entropies of Eq. 8 per population."""
+    lines = []
+    for name in ("place_cells", "hd_cells"):
+        if name in metrics:
+            m = metrics[name]
+            lines.append((name, (
+                f"k-NN position error {m['position_error_knn']:.2f}, heading error "
+                f"{m['heading_error_deg_knn']:.1f} deg, median H_dir {m['H_dir_median']:.2f} / "
+                f"H_pos {m['H_pos_median']:.2f}"
+            )))  # fmt: skip
+    return lines

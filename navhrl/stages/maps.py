@@ -30,6 +30,7 @@ from navhrl.stages.common import (
 from navhrl.stages.maps_analysis import (
     edge_geometry,
     localization_error,
+    maps_headline,
     node_degrees,
     node_regions,
     orientation_error,
@@ -249,7 +250,8 @@ def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     save_figure(fig, run_dir / "figure7.png")
     summary = {"stage": "maps", "maps": str(folder), "metrics": metrics, "figures": ["figure7.png"]}
     write_json(run_dir / "summary.json", summary)
-    log.info("maps: %s", metrics)
+    for name, line in maps_headline(metrics):
+        log.info("maps: %s: %s", name, line)
     return summary
 
 

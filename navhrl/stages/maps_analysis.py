@@ -22,6 +22,7 @@ __all__ = [
     "edge_geometry",
     "region_contact",
     "classical_mds",
+    "maps_headline",
 ]
 
 
@@ -166,3 +167,19 @@ def classical_mds(points: torch.Tensor, dim: int = 2) -> torch.Tensor:
     vals, vecs = torch.linalg.eigh(b)
     order = vals.argsort(descending=True)[:dim]
     return (vecs[:, order] * vals[order].clamp(min=0).sqrt()).float()
+
+
+def maps_headline(metrics: dict) -> list[tuple[str, str]]:
+    """The maps stage's headline numbers (its ``summary.json`` metrics) as ``(map, text)``
+    lines: PC-GWR self-localization against chance, HD-GWR orientation detection."""
+    pc, hd = metrics["pc_gwr"], metrics["hd_gwr"]
+    return [
+        ("PC-GWR", (
+            f"{pc['nodes']} nodes, localization error median "
+            f"{pc['localization_error_median']:.1f} (chance {pc['chance_error_median']:.1f})"
+        )),
+        ("HD-GWR", (
+            f"{hd['nodes']} nodes, orientation error median "
+            f"{hd['orientation_error_deg_median']:.1f} deg"
+        )),
+    ]  # fmt: skip

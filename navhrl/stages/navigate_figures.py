@@ -1,9 +1,10 @@
-"""Figure 9 (the learning curve of one run) and Figure 10 (a greedy trajectory over the arena with
-the PC-GWR: current node red, current subgoal blue, visited nodes green)."""
+"""Figure 9 (the learning curve of one run, and of several runs per paradigm as bands over seeds)
+and Figure 10 (a greedy trajectory over the arena with the PC-GWR: current node red, current
+subgoal blue, visited nodes green)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import matplotlib
@@ -17,7 +18,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from navhrl.envs.world import World  # noqa: E402
 from navhrl.viz import draw_top_view  # noqa: E402
 
-__all__ = ["figure9", "figure10"]
+__all__ = ["curves_on_common_grid", "figure9", "figure9_over_seeds", "figure10"]
 
 
 def figure9(
@@ -56,6 +57,61 @@ def figure9(
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="lower right", fontsize=8)
     ax.set_title("Figure 9: learning curve (greedy evaluations)")
+    fig.tight_layout()
+    return fig
+
+
+def curves_on_common_grid(
+    curves: Sequence[Sequence[dict[str, Any]]], key: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Several runs' learning curves (rows with ``episode`` and ``key``) on one episode grid:
+    ``(episodes, values [runs, points])``.
+
+    Batched training evaluates at slightly different episodes per run (the first evaluation
+    after a multiple of ``eval_every`` episodes finished), so every run is linearly interpolated
+    onto the evaluation episodes of the run with most of them, within the range all runs cover,
+    and at the end of that range (every run's final evaluation, e.g. 9000, 9001 and 9002).
+    """
+    arrays = [
+        (np.array([row["episode"] for row in c]), np.array([row[key] for row in c])) for c in curves
+    ]
+    end = min(ep[-1] for ep, _ in arrays)
+    grid = max((ep for ep, _ in arrays), key=len)
+    grid = grid[grid <= end]
+    if len(grid) == 0 or grid[-1] < end:
+        grid = np.append(grid, end)
+    return grid, np.stack([np.interp(grid, ep, val) for ep, val in arrays])
+
+
+def figure9_over_seeds(groups: Mapping[str, Sequence[Sequence[dict[str, Any]]]]) -> Figure:
+    """Figure 9 over seeds: per label (a paradigm, in the mapping's order) the mean of its runs'
+    greedy evaluation reward and success rate from the fixed start against training episodes,
+    with the min-max range and +-1 std as bands; a third panel with the success rate on the
+    validation starts when every run has it."""
+    groups = {label: runs for label, runs in groups.items() if any(runs)}
+    keys = ["reward", "success"]
+    curves = [c for runs in groups.values() for c in runs if c]
+    if curves and all("val_success" in c[0] for c in curves):
+        keys.append("val_success")
+    fig, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 4.2))
+    for i, (label, runs) in enumerate(groups.items()):
+        runs = [c for c in runs if c]
+        for ax, key in zip(axes, keys, strict=True):
+            episodes, values = curves_on_common_grid(runs, key)
+            mean, std = values.mean(0), values.std(0)
+            name = f"{label} ({len(runs)} run{'s' * (len(runs) > 1)})"
+            ax.plot(episodes, mean, color=f"C{i}", label=name)
+            ax.fill_between(episodes, values.min(0), values.max(0), color=f"C{i}", alpha=0.12)
+            ax.fill_between(episodes, mean - std, mean + std, color=f"C{i}", alpha=0.25)
+    axes[0].set(xlabel="training episodes", ylabel="evaluation reward", title="Figure 9")
+    axes[1].set(xlabel="training episodes", ylabel="success rate (greedy, fixed start)")
+    if len(keys) == 3:
+        axes[2].set(xlabel="training episodes", ylabel="success rate (greedy, validation starts)")
+    for ax in axes[1:]:
+        ax.set_ylim(-0.05, 1.05)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     return fig
 
