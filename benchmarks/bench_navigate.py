@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import threading
 import time
 
 import torch
@@ -253,6 +254,52 @@ def replayed_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> 
     ]  # fmt: skip
 
 
+def overlap_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> list[dict]:
+    """How much a second thread could give: each training step's updates run in a thread while
+    the next step acts and steps the env, against the loop as it is; one trainer, the two
+    alternating in ``blocks`` blocks; medians. An upper bound of the overlap's gain: the thread
+    updates the weights while acting reads them, with no copy for the actor and no lock (a
+    sound version pays for those too), so its learning is not meaningful, only its speed."""
+    agent.eval_episodes = 1
+    trainer = make_trainer(agent, {**setup, "make_env": make_env})
+    trainer.run_steps(max(1, max(agent.low.warmup, agent.high.warmup) // agent.envs + 1))
+    trainer.episodes = max(trainer.episodes, agent.phase1_episodes)  # phase 2: both levels learn
+    learners = [x for x in (trainer.low, trainer.high) if x is not None]
+    learn = {id(x): x.learn for x in learners}
+    pending: list[threading.Thread] = []
+
+    def learn_in_thread() -> int:
+        if pending:
+            pending.pop().join()
+        pending.append(threading.Thread(target=lambda: [learn[id(x)]() for x in learners]))
+        pending[0].start()
+        return 0
+
+    per_block = max(1, steps // blocks // agent.envs)
+    rates: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(blocks):
+        for threaded in (False, True):
+            for x in learners:
+                x.learn = learn[id(x)]
+            if threaded:
+                trainer.low.learn = learn_in_thread
+                if trainer.high is not None:
+                    trainer.high.learn = lambda: 0
+            start, steps0 = time.perf_counter(), trainer.env_steps
+            trainer.run_steps(per_block)
+            if pending:
+                pending.pop().join()
+            rates[threaded].append((trainer.env_steps - steps0) / (time.perf_counter() - start))
+    serial, threaded = (statistics.median(rates[k]) for k in (False, True))
+    name = f"HRL, agent=hrl ({agent.envs} robots), alternated"
+    return [
+        {"what": f"{name}: updates after each step", "envs": agent.envs,
+         "steps_per_s": serial, "x_serial": 1.0},
+        {"what": f"{name}: updates in a thread beside the next step (upper bound)",
+         "envs": agent.envs, "steps_per_s": threaded, "x_serial": threaded / serial},
+    ]  # fmt: skip
+
+
 def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
     """The throughput rows: ``(name, agent config, env factory, learn, env steps)``; ``learn``
     is True, False (acting and env only) or ``"torchrl"`` (through ``DQNLoss``)."""
@@ -342,6 +389,7 @@ def main() -> None:
         torchrl = learn == "torchrl"
         rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl))
     rows += replayed_rows(agent_config(cfg), cached, setup, args.steps)
+    rows += overlap_rows(agent_config(cfg), cached, setup, args.steps)
     report(
         "navigate" + ("_smoke" if args.smoke else ""),
         rows,
@@ -351,6 +399,7 @@ def main() -> None:
             "x_floor",
             "x_torchrl",
             "x_per_batch",
+            "x_serial",
             "gflop_s",
             "envs",
             "batch",
