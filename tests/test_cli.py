@@ -9,15 +9,17 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from navhrl.cli import CONFIG_DIR
 from navhrl.config import layout_from_config, register_configs
 from navhrl.envs import LAYOUTS
+from navhrl.stages.common import cache_key
 
 register_configs()
+
+GEOMETRY = ("boundary", "walls", "boxes", "start", "target")
 
 
 def _compose(*overrides: str):
@@ -34,12 +36,16 @@ def test_every_world_config_composes(world: str) -> None:
     assert layout.name == world
 
 
-def test_world_yaml_matches_the_registered_layout() -> None:
-    values = yaml.safe_load((Path(CONFIG_DIR) / "world" / "two_boxes.yaml").read_text())
+def test_a_world_keys_its_caches_by_its_geometry() -> None:
+    """The paper world's caches keep their key (the geometry, as its config once spelled it out),
+    and the same arena named or written out shares them; another arena does not."""
+    named = _compose()
+    assert cache_key(named, "world") == "e6af1e077544"
     layout = LAYOUTS["two_boxes"]
-    assert [tuple(map(float, b)) for b in values["boxes"]] == list(layout.boxes)
-    assert tuple(map(float, values["start"])) == layout.start
-    assert tuple(map(float, values["target"])) == layout.target
+    spelled = [f"world.{k}={json.dumps(getattr(layout, k))}" for k in GEOMETRY]
+    assert cache_key(_compose(*spelled), "world") == cache_key(named, "world")
+    moved = _compose(f"world.target={json.dumps([50.0, 34.0])}")
+    assert cache_key(moved, "world") != cache_key(named, "world")
 
 
 def test_paper_numbers_are_the_paper_experiment() -> None:

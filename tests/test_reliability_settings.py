@@ -21,7 +21,6 @@ from omegaconf import OmegaConf
 from navhrl import choices
 from navhrl.cli import CONFIG_DIR, compose_config
 from navhrl.config import EnvConfig, NavhrlConfig
-from navhrl.envs.layouts import LAYOUTS
 from navhrl.losses.ddqn import DISTANCES
 from navhrl.modules.gwr import Activity
 from navhrl.modules.sfa import PAIRS
@@ -164,15 +163,11 @@ def test_cache_keys_read_the_choices_as_plain_strings(overrides) -> None:
         assert cache_key(cfg, group) == cache_key(plain, group), group
 
 
-def _floats(value) -> list:
-    return [_floats(v) for v in value] if isinstance(value, list | tuple) else float(value)
-
-
 def test_every_default_lives_in_the_schema() -> None:
     """One source for every default: the schema (navhrl/config/). The default group files set
     no key, config.yaml only binds the agent's seed to the global one, and at the paper's sizes
     (``experiment=paper``) the composed config is exactly the schema's defaults; the paper
-    world's file writes out its layout's geometry (navhrl/envs/layouts.py)."""
+    world's file only names its layout (navhrl/envs/layouts.py)."""
     conf = Path(CONFIG_DIR)
     for name in ("agent/hrl", "encoder/ratlab", "map/paper", "explore/paper", "tracking/offline"):
         assert not OmegaConf.load(conf / f"{name}.yaml"), name
@@ -184,15 +179,12 @@ def test_every_default_lives_in_the_schema() -> None:
         if not dataclasses.is_dataclass(kind):
             want = 3 if group == "seed" else NavhrlConfig.__dataclass_fields__[group].default
             assert cfg[group] == want, group
-        elif group != "world":
+        else:
             schema = OmegaConf.create({"explore": cfg.explore, group: OmegaConf.structured(kind)})
             if group == "agent":
                 schema.agent.seed = 3
             want = OmegaConf.to_container(schema, resolve=True, enum_to_str=True)[group]
             assert OmegaConf.to_container(cfg[group], resolve=True, enum_to_str=True) == want, group
-    layout = LAYOUTS[cfg.world.layout]
-    for key in ("boundary", "walls", "boxes", "start", "target"):
-        assert _floats(OmegaConf.to_container(cfg.world)[key]) == _floats(getattr(layout, key))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from navhrl.collectors.exploration import (
     FORMAT_VERSION,
@@ -21,7 +21,7 @@ from navhrl.collectors.exploration import (
     load_dataset,
     save_dataset,
 )
-from navhrl.config import layout_from_config
+from navhrl.config import layout_fields, layout_from_config
 from navhrl.envs.renderer import PanoramaRenderer
 from navhrl.envs.world import World
 from navhrl.io import DamagedFileError, cache_lock, set_aside
@@ -120,6 +120,23 @@ HD_ONLY = frozenset({("encoder", "hd_pairs"), ("map", "hd_projection")})
 _ABSENT = object()
 
 
+def _plain(value: Any) -> Any:
+    """Nested tuples as lists and integral floats as ints: a geometry as a YAML file spells it."""
+    if isinstance(value, list | tuple | ListConfig):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def _world_geometry(world: dict[str, Any]) -> dict[str, Any]:
+    """A ``world`` config with its layout's geometry written out (:func:`layout_fields`): the
+    key depends on the arena, not on whether the config names a layout or spells it out."""
+    fields = layout_fields(OmegaConf.create(world))
+    geometry = {k: _plain(v) for k, v in fields.items() if k != "name"}
+    return {**world, **geometry}
+
+
 def cache_key(cfg: DictConfig, *groups: str, ignore: frozenset = frozenset()) -> str:
     """A short hash of the config groups that determine a cached artefact (their ``analysis``
     sub-configs and ``resume`` flags left out: changing a plot grid must not retrain a network;
@@ -127,6 +144,8 @@ def cache_key(cfg: DictConfig, *groups: str, ignore: frozenset = frozenset()) ->
     payload = {}
     for g in groups:
         values = OmegaConf.to_container(cfg[g], resolve=True)
+        if g == "world":
+            values = _world_geometry(values)
         payload[g] = {
             k: v
             for k, v in values.items()
