@@ -287,7 +287,7 @@ def test_learner_updates_and_copies_target_every_c_steps() -> None:
     for _ in range(2):
         learner.update(learner.buffer.sample(learner.batch_size))
     assert not same()
-    # TorchRL's HardUpdate copies on the (C + 1)-th step
+    # a copy every C + 1 optimiser steps (target_update = C = 3)
     learner.update(learner.buffer.sample(learner.batch_size))
     assert same() and learner.updates == 4
 

@@ -9,8 +9,9 @@
   ``gamma``: the online network picks ``argmax_a' Q(s', a'; theta)``, the target network
   evaluates it, ``y = r + gamma^n * (1 - terminated) * Q(s', a*; theta^-)``;
 * the target network copied from the online one every ``target_update + 1`` optimiser steps
-  (TorchRL 0.14's ``HardUpdate`` copies on the step that finds its counter at the interval),
-  an Adam optimiser, and a ``TensorDictReplayBuffer`` over a ``LazyTensorStorage`` with its own
+  (``HardUpdate`` with that interval; the ``+ 1`` keeps the copies where TorchRL 0.14's
+  ``HardUpdate(target_update)`` made them, which every recorded learning curve used), an Adam
+  optimiser, and a ``TensorDictReplayBuffer`` over a ``LazyTensorStorage`` with its own
   generator.
 
 Options (the high level, Eq. 4/6): a transition that took ``M`` low-level steps carries
@@ -71,8 +72,7 @@ class DoubleDQN:
         gamma: discount (paper: 0.99).
         buffer_size: replay memory capacity (paper: 3000 high, 8000 low).
         batch_size: mini-batch size (paper: 32).
-        target_update: ``HardUpdate``'s interval ``C``: a copy every ``C + 1`` optimiser
-            steps.
+        target_update: ``C``: the target network is copied every ``C + 1`` optimiser steps.
         eps_init, eps_end, eps_anneal: epsilon-greedy schedule (paper: 1 -> 0.1).
         updates_per_transition: replay ratio (Algorithm 1: 1).
         warmup: transitions in memory before learning starts (default: ``batch_size``).
@@ -184,7 +184,9 @@ class DoubleDQN:
         self.target_qnet = target_actor.module[0].module
         self.online_params = [p for p in self.qnet.parameters() if p.requires_grad]
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=lr, foreach=True)
-        self.target = HardUpdate(self.loss, value_network_update_interval=target_update)
+        #: optimiser steps from one target copy to the next
+        self.target_period = target_update + 1
+        self.target = HardUpdate(self.loss, value_network_update_interval=self.target_period)
 
     # ---------------------------------------------------------------- acting
     @property
@@ -292,10 +294,8 @@ class DoubleDQN:
         following = [samples.get(("next", key)) for key in self.in_keys]
         done = 0
         while done < due:
-            # HardUpdate copies on the step that finds its counter at the interval
-            run = min(
-                due - done, self.target.value_network_update_interval - self.target.counter + 1
-            )
+            # HardUpdate copies on the step that finds its counter at period - 1
+            run = min(due - done, self.target_period - self.target.counter)
             rows = slice(done * size, (done + run) * size)
             with torch.no_grad():
                 target_values = self.target_qnet(*(x[rows] for x in following))
@@ -336,10 +336,10 @@ class DoubleDQN:
         self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"])
         self.egreedy.load_state_dict(state["egreedy"])
-        counter, interval = int(state["target_counter"]), self.target.value_network_update_interval
-        if not 0 <= counter <= interval:
+        counter, last = int(state["target_counter"]), self.target_period - 1
+        if not 0 <= counter <= last:
             raise ValueError(
-                f"the checkpoint's target-copy counter is {counter}, outside 0..{interval} "
+                f"the checkpoint's target-copy counter is {counter}, outside 0..{last} "
                 "(target_update): it was written with another target_update"
             )
         self.target.counter = counter
