@@ -10,7 +10,8 @@ pose-grid cache of the same networks) for the paper's update schedule (1 robot, 
 with live rendering + encoding, to show what limits it. The estimated duration of a 44,000-episode
 run (Figure 9) is given for mean episode lengths of 427 (Table 2's HRL) and 1000 (the cap).
 
-    python -m benchmarks.bench_navigate [--smoke] [--threads 1] [--steps 2000] [overrides ...]
+    python -m benchmarks.bench_navigate [--smoke] [--threads 1] [--steps 2000] [--only GROUP ...]
+        [overrides ...]
 
 It uses the cached networks of the default config, or of the config the Hydra ``overrides`` give
 (e.g. ``experiment=paper``; ``navhrl stage=maps`` trains them; the first call trains them if
@@ -348,6 +349,10 @@ def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
     ]
 
 
+#: the groups of rows, in the order they run
+GROUPS = ("latency", "update", "act", "throughput", "replayed", "overlap")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="debug=smoke's tiny networks")
@@ -360,6 +365,9 @@ def main() -> None:
         default=2.0,
         help="pose-grid step of the benchmark's cache (lookups cost the same)",
     )
+    parser.add_argument(
+        "--only", nargs="+", choices=GROUPS, help="run these groups of rows (default: all)"
+    )
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. experiment=paper")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -371,9 +379,14 @@ def main() -> None:
     net, gwr = nets["place_cells"], maps["pc_gwr"]
     renderer = make_renderer(cfg)
     n_cells = int(data["pc_cells"].shape[-1])
-    rows = latency_rows(net, gwr, renderer, n_cells, args.repeats)
-    rows += update_rows(agent_config(cfg), n_cells, gwr.n_nodes, args.repeats)
-    rows += act_rows(agent_config(cfg), n_cells, gwr.n_nodes, args.repeats)
+    groups = set(args.only or GROUPS)
+    rows = []
+    if "latency" in groups:
+        rows += latency_rows(net, gwr, renderer, n_cells, args.repeats)
+    if "update" in groups:
+        rows += update_rows(agent_config(cfg), n_cells, gwr.n_nodes, args.repeats)
+    if "act" in groups:
+        rows += act_rows(agent_config(cfg), n_cells, gwr.n_nodes, args.repeats)
     cache = pose_cache(cfg, renderer, net, folder)
     setup = {
         "n_cells": n_cells,
@@ -385,11 +398,13 @@ def main() -> None:
     cached, live = env_factory(cfg, renderer, cache, gwr), env_factory(cfg, renderer, net, gwr)
 
     runs = throughput_runs(cfg, cached, live, args.steps)
-    for name, a, make_env, learn, steps in runs:
+    for name, a, make_env, learn, steps in runs if "throughput" in groups else []:
         torchrl = learn == "torchrl"
         rows.append(throughput_row(name, a, make_env, setup, steps, bool(learn), torchrl))
-    rows += replayed_rows(agent_config(cfg), cached, setup, args.steps)
-    rows += overlap_rows(agent_config(cfg), cached, setup, args.steps)
+    if "replayed" in groups:
+        rows += replayed_rows(agent_config(cfg), cached, setup, args.steps)
+    if "overlap" in groups:
+        rows += overlap_rows(agent_config(cfg), cached, setup, args.steps)
     report(
         "navigate" + ("_smoke" if args.smoke else ""),
         rows,
