@@ -29,6 +29,7 @@ import argparse
 import statistics
 import threading
 import time
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDict
@@ -226,26 +227,46 @@ def throughput_row(
     }
 
 
-def replayed_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> list[dict]:
-    """The default recipe's trainer with the sample's features computed once per ``learn()``
-    (``DoubleDQN.replayed_features``) against each mini-batch through ``DoubleDQN.update`` (the
-    same updates to the bit): one trainer, the two alternating in ``blocks`` blocks of about
-    ``steps / blocks`` env steps each; medians."""
+def _phase2_trainer(agent, make_env, setup: dict):
+    """A trainer past its memories' warm-up, in phase 2 (both levels learn)."""
     agent.eval_episodes = 1
     trainer = make_trainer(agent, {**setup, "make_env": make_env})
     trainer.run_steps(max(1, max(agent.low.warmup, agent.high.warmup) // agent.envs + 1))
-    trainer.episodes = max(trainer.episodes, agent.phase1_episodes)  # phase 2: both levels learn
-    per_block = max(1, steps // blocks // agent.envs)
-    rates: dict[bool, list[float]] = {True: [], False: []}
+    trainer.episodes = max(trainer.episodes, agent.phase1_episodes)
+    return trainer
+
+
+def _alternated(
+    trainer, steps: int, blocks: int, configure: Callable[[bool], None], finish=None
+) -> tuple[float, float]:
+    """Env steps/s of the training loop with ``configure(False)`` and ``configure(True)``,
+    alternating in ``blocks`` blocks of about ``steps / blocks`` env steps each (``finish``
+    runs at the end of each block, timed); medians ``(False, True)``."""
+    per_block = max(1, steps // blocks // trainer.cfg.envs)
+    rates: dict[bool, list[float]] = {False: [], True: []}
     for _ in range(blocks):
-        for replayed in (True, False):
-            for learner in (trainer.low, trainer.high):
-                if learner is not None:
-                    learner.replayed_features = replayed
+        for variant in (False, True):
+            configure(variant)
             start, steps0 = time.perf_counter(), trainer.env_steps
             trainer.run_steps(per_block)
-            rates[replayed].append((trainer.env_steps - steps0) / (time.perf_counter() - start))
-    fast, reference = (statistics.median(rates[k]) for k in (True, False))
+            if finish is not None:
+                finish()
+            rates[variant].append((trainer.env_steps - steps0) / (time.perf_counter() - start))
+    return statistics.median(rates[False]), statistics.median(rates[True])
+
+
+def replayed_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> list[dict]:
+    """The default recipe's trainer with the sample's features computed once per ``learn()``
+    (``DoubleDQN.replayed_features``) against each mini-batch through ``DoubleDQN.update`` (the
+    same updates to the bit): one trainer, the two alternating in ``blocks`` blocks; medians."""
+    trainer = _phase2_trainer(agent, make_env, setup)
+    learners = [x for x in (trainer.low, trainer.high) if x is not None]
+
+    def configure(replayed: bool) -> None:
+        for learner in learners:
+            learner.replayed_features = replayed
+
+    reference, fast = _alternated(trainer, steps, blocks, configure)
     name = f"HRL, agent=hrl ({agent.envs} robots), alternated"
     return [
         {"what": f"{name}: an update per mini-batch", "envs": agent.envs,
@@ -261,37 +282,30 @@ def overlap_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> l
     alternating in ``blocks`` blocks; medians. An upper bound of the overlap's gain: the thread
     updates the weights while acting reads them, with no copy for the actor and no lock (a
     sound version pays for those too), so its learning is not meaningful, only its speed."""
-    agent.eval_episodes = 1
-    trainer = make_trainer(agent, {**setup, "make_env": make_env})
-    trainer.run_steps(max(1, max(agent.low.warmup, agent.high.warmup) // agent.envs + 1))
-    trainer.episodes = max(trainer.episodes, agent.phase1_episodes)  # phase 2: both levels learn
+    trainer = _phase2_trainer(agent, make_env, setup)
     learners = [x for x in (trainer.low, trainer.high) if x is not None]
     learn = {id(x): x.learn for x in learners}
     pending: list[threading.Thread] = []
 
-    def learn_in_thread() -> int:
+    def join() -> None:
         if pending:
             pending.pop().join()
+
+    def learn_in_thread() -> int:
+        join()
         pending.append(threading.Thread(target=lambda: [learn[id(x)]() for x in learners]))
         pending[0].start()
         return 0
 
-    per_block = max(1, steps // blocks // agent.envs)
-    rates: dict[bool, list[float]] = {True: [], False: []}
-    for _ in range(blocks):
-        for threaded in (False, True):
-            for x in learners:
-                x.learn = learn[id(x)]
-            if threaded:
-                trainer.low.learn = learn_in_thread
-                if trainer.high is not None:
-                    trainer.high.learn = lambda: 0
-            start, steps0 = time.perf_counter(), trainer.env_steps
-            trainer.run_steps(per_block)
-            if pending:
-                pending.pop().join()
-            rates[threaded].append((trainer.env_steps - steps0) / (time.perf_counter() - start))
-    serial, threaded = (statistics.median(rates[k]) for k in (False, True))
+    def configure(threaded: bool) -> None:
+        for x in learners:
+            x.learn = learn[id(x)]
+        if threaded:
+            trainer.low.learn = learn_in_thread
+            if trainer.high is not None:
+                trainer.high.learn = lambda: 0
+
+    serial, threaded = _alternated(trainer, steps, blocks, configure, join)
     name = f"HRL, agent=hrl ({agent.envs} robots), alternated"
     return [
         {"what": f"{name}: updates after each step", "envs": agent.envs,
