@@ -328,6 +328,7 @@ def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
         a.kind, a.envs, a.eval_episodes = kind, envs, 1
         for level in (a.low, a.high):
             level.batch_size, level.updates_per_transition = batch, ratio
+            level.update_scale = 1.0
             level.warmup = max(batch, 64)
         return a
 

@@ -109,6 +109,7 @@ _LEVEL: dict[str, Rule] = {
     "eps_anneal_episodes": at_least(1),
     "updates_per_transition": non_negative(),
     "warmup": at_least(0),
+    "update_scale": positive(),
     "hidden": (
         lambda v: isinstance(v, list | ListConfig) and all(_is_int(h) and h >= 1 for h in v),
         "a list of integers >= 1",

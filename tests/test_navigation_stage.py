@@ -83,7 +83,8 @@ def test_the_default_agent_is_the_schemas_recipe() -> None:
     for key in rules:
         assert getattr(laptop, key) == getattr(recipe, key), key
     assert laptop.episodes < recipe.episodes and laptop.envs == recipe.envs
-    assert laptop.low.updates_per_transition < recipe.low.updates_per_transition
+    assert laptop.low.updates_per_transition == recipe.low.updates_per_transition
+    assert laptop.low.update_scale < recipe.low.update_scale == 1.0
 
 
 def test_agent_config_typo_is_an_error() -> None:

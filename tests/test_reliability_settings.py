@@ -256,3 +256,36 @@ def test_errors_survive_a_launcher_process_boundary() -> None:
     ):
         back = pickle.loads(pickle.dumps(err))
         assert type(back) is type(err) and str(back) == str(err)
+
+
+#: the agent settings an experiment file may change: the run's length and sizes, and its
+#: schedules relative to them (the recipe itself is the preset's)
+EXPERIMENT_AGENT_KEYS = {
+    "episodes", "cache_spacing", "phase1_episodes", "eval_every", "checkpoint_every",
+    "high.eps_anneal_episodes", "low.eps_anneal_episodes", "low.update_scale",
+}  # fmt: skip
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+@pytest.mark.parametrize("agent", ["hrl", "paper", "ddqn"])
+def test_the_laptop_experiment_keeps_each_presets_recipe(agent: str) -> None:
+    """``experiment=laptop`` changes the run's sizes and schedules only: every other agent
+    setting is the preset's, whichever preset; its update schedule is a fraction of the preset's
+    (``low.update_scale``), so ``agent=paper`` keeps one update of 32 per step, scaled."""
+    laptop, paper = (
+        _flat(OmegaConf.to_container(compose_config(o).agent, resolve=True, enum_to_str=True))
+        for o in ([f"agent={agent}"], [f"agent={agent}", "experiment=paper"])
+    )
+    changed = {k for k in paper if laptop[k] != paper[k]}
+    assert changed <= EXPERIMENT_AGENT_KEYS, changed - EXPERIMENT_AGENT_KEYS
+    assert laptop["low.updates_per_transition"] == paper["low.updates_per_transition"]
+    assert laptop["low.update_scale"] == 0.25 and paper["low.update_scale"] == 1.0

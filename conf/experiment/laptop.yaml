@@ -29,6 +29,7 @@ agent:                        # the same recipe, a shorter run with fewer update
   high:
     eps_anneal_episodes: 7800 # epsilon 1 -> 0.1 over phase 2 up to 90% of the run
   low:
-    updates_per_transition: 0.03125  # one update of 256 every 32nd decision
-    target_update: 250        # optimiser steps between copies (8000 decisions, as at paper scale)
+    update_scale: 0.25        # a quarter of a preset's updates (agent=hrl: one of 256 every 32nd
+                              # decision) and of its target-copy interval C (the same decisions
+                              # per copy as at paper scale)
     eps_anneal_episodes: 8100 # epsilon 1 -> 0.1 over 90% of the run

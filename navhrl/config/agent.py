@@ -35,6 +35,9 @@ class LevelConfig:
     updates_per_transition: float = 1.0
     #: transitions in the memory before the first update
     warmup: int = 32
+    #: updates_per_transition and target_update times this: a schedule knob that keeps a
+    #: preset's samples per target copy (experiment=laptop gives the low level a quarter)
+    update_scale: float = 1.0
 
 
 @dataclass

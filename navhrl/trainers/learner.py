@@ -428,7 +428,8 @@ def learner_for(
     noise: dict[str, torch.Tensor] | None = None,
 ) -> DoubleDQN:
     """The :class:`DoubleDQN` of one level (``level``: ``agent.high`` or ``agent.low``) with
-    the agent's discount, loss and gradient clip."""
+    the agent's discount, loss and gradient clip; the level's ``update_scale`` scales its
+    updates per transition and its target-copy interval ``C``."""
     return DoubleDQN(
         net,
         in_keys,
@@ -437,11 +438,11 @@ def learner_for(
         gamma=agent.gamma,
         buffer_size=level.buffer_size,
         batch_size=level.batch_size,
-        target_update=level.target_update,
+        target_update=max(1, round(level.target_update * level.update_scale)),
         eps_init=level.eps_init,
         eps_end=level.eps_end,
         eps_anneal=level.eps_anneal_episodes,
-        updates_per_transition=level.updates_per_transition,
+        updates_per_transition=level.updates_per_transition * level.update_scale,
         warmup=level.warmup,
         loss_function=agent.loss_function,
         max_grad_norm=agent.max_grad_norm,
