@@ -67,6 +67,7 @@ from typing import Any, Literal
 import torch
 from torch import Tensor, nn
 
+from navhrl.modules.gwr_data import as_data, check, check_finite
 from navhrl.modules.gwr_steps import NO_EDGE, grow
 
 __all__ = ["GWR"]
@@ -186,35 +187,35 @@ class GWR(nn.Module):
         for key in ("activity", "habituation"):  # a config's StrEnum member: its plain string
             if isinstance(c[key], str):
                 c[key] = str(c[key])
-        _check(0.0 < c["a_T"] < 1.0, f"a_T must lie in (0, 1), got {c['a_T']}")
-        _check(c["h_T"] > 0.0, f"h_T must be > 0, got {c['h_T']}")
-        _check(
+        check(0.0 < c["a_T"] < 1.0, f"a_T must lie in (0, 1), got {c['a_T']}")
+        check(c["h_T"] > 0.0, f"h_T must be > 0, got {c['h_T']}")
+        check(
             0.0 <= c["eps_n"] <= c["eps_b"] <= 1.0,
             f"need 0 <= eps_n <= eps_b <= 1, got eps_n={c['eps_n']}, eps_b={c['eps_b']}",
         )
         for key in ("tau_b", "tau_n", "alpha", "S", "delta"):
-            _check(c[key] > 0.0, f"{key} must be > 0, got {c[key]}")
-        _check(int(c["a_max"]) >= 1, f"a_max must be >= 1, got {c['a_max']}")
-        _check(int(c["max_nodes"]) >= 2, f"max_nodes must be >= 2, got {c['max_nodes']}")
-        _check(int(c["max_epochs"]) >= 1, f"max_epochs must be >= 1, got {c['max_epochs']}")
-        _check(c["tol"] >= 0.0, f"tol must be >= 0, got {c['tol']}")
-        _check(
+            check(c[key] > 0.0, f"{key} must be > 0, got {c[key]}")
+        check(int(c["a_max"]) >= 1, f"a_max must be >= 1, got {c['a_max']}")
+        check(int(c["max_nodes"]) >= 2, f"max_nodes must be >= 2, got {c['max_nodes']}")
+        check(int(c["max_epochs"]) >= 1, f"max_epochs must be >= 1, got {c['max_epochs']}")
+        check(c["tol"] >= 0.0, f"tol must be >= 0, got {c['tol']}")
+        check(
             c["activity"] in ("paper", "gaussian", "marsland"),
             f"activity must be 'paper', 'gaussian' or 'marsland', got {c['activity']!r}",
         )
-        _check(
+        check(
             c["habituation"] in ("closed_form", "euler"),
             f"habituation must be 'closed_form' or 'euler', got {c['habituation']!r}",
         )
         h_star = c["h_0"] - c["S"] / c["alpha"]
-        _check(
+        check(
             h_star < c["h_T"],
             f"firing counters settle at h_0 - S/alpha = {h_star:.4g}, which is not below "
             f"h_T = {c['h_T']}: no node could ever be inserted",
         )
         if c["habituation"] == "euler":
             for key in ("tau_b", "tau_n"):
-                _check(
+                check(
                     c["alpha"] * c[key] <= 1.0,
                     f"euler habituation needs alpha * {key} <= 1, got {c['alpha'] * c[key]:.4g}",
                 )
@@ -302,7 +303,7 @@ class GWR(nn.Module):
                 f"this GWR is already fitted ({self.n_nodes} nodes) and frozen; "
                 "call refit(data) to discard it and grow a new map"
             )
-        x = _as_data(data).detach()
+        x = as_data(data).detach()
         n_samples, dim = x.shape
         cap = self.max_nodes
         gen = torch.Generator().manual_seed(self.seed)
@@ -372,7 +373,7 @@ class GWR(nn.Module):
                 f"{self.dim}-dimensional data: expected shape [..., {self.dim}]"
             )
         x = x.to(dtype=self.weights.dtype)
-        _check_finite(x, "input")
+        check_finite(x, "input")
         return x
 
     def distances(self, x: Tensor) -> Tensor:
@@ -433,41 +434,6 @@ class GWR(nn.Module):
 
 
 # ---------------------------------------------------------------------- utilities
-def _check(ok: bool, message: str) -> None:
-    if not ok:
-        raise ValueError(message)
-
-
-def _check_finite(x: Tensor, name: str) -> None:
-    # Fast path: one reduction. A NaN/inf anywhere makes the sum non-finite; a finite input
-    # whose sum overflows falls through to the exact element test and passes it.
-    if math.isfinite(float(x.sum())) or bool(torch.isfinite(x).all()):
-        return
-    where = tuple((~torch.isfinite(x)).nonzero()[0].tolist())
-    raise ValueError(
-        f"{name}{list(where)} = {x[where].item()} is not finite: GWR expects finite "
-        "real-valued inputs"
-    )
-
-
-def _as_data(data: Tensor) -> Tensor:
-    x = torch.as_tensor(data)
-    if not x.is_floating_point():
-        x = x.to(torch.get_default_dtype())
-    if x.ndim != 2:
-        raise ValueError(f"data must have shape [N, D], got shape {tuple(x.shape)}")
-    if x.shape[0] == 0:
-        raise ValueError(
-            f"data set is empty (shape {tuple(x.shape)}): GWR needs at least 2 samples [N, D]"
-        )
-    if x.shape[0] < 2 or x.shape[1] == 0:
-        raise ValueError(
-            f"data has shape {tuple(x.shape)}: GWR needs N >= 2 samples of dimension D >= 1"
-        )
-    _check_finite(x, "data")
-    return x
-
-
 def _cdist(x: Tensor, w: Tensor) -> Tensor:
     # Exact differences (no |x|^2 - 2xw + |w|^2 expansion), so lookups match fitting.
     return torch.cdist(x, w, compute_mode="donot_use_mm_for_euclid_dist")

@@ -5,14 +5,14 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any, TypeVar
 
 from torch import Tensor
 
-from navhrl.modules.gwr import _as_data, _check
+from navhrl.modules.gwr_data import as_data, check
 
-if TYPE_CHECKING:
-    from navhrl.modules.gwr import GWR
+#: the GWR class (or a subclass) whose maps the search fits
+Map = TypeVar("Map")
 
 __all__ = ["fit_to_size"]
 
@@ -21,23 +21,23 @@ _REOPEN = 0.1  # ... and the half-width (10 % in radius) of the bracket searched
 
 
 def fit_to_size(
-    cls: type[GWR], data: Tensor, n_nodes: int, *, max_fits: int = 40, **kwargs: Any
-) -> GWR:
+    cls: type[Map], data: Tensor, n_nodes: int, *, max_fits: int = 40, **kwargs: Any
+) -> Map:
     """A ``cls`` map fitted to ``data`` with exactly ``n_nodes`` nodes (see
     :meth:`navhrl.modules.gwr.GWR.fit_to_size`, which calls this)."""
     if "a_T" in kwargs:
         raise TypeError("fit_to_size chooses a_T itself; do not pass a_T")
     n_nodes = int(n_nodes)
-    _check(n_nodes >= 2, f"n_nodes must be >= 2, got {n_nodes}")
+    check(n_nodes >= 2, f"n_nodes must be >= 2, got {n_nodes}")
     kwargs.setdefault("max_nodes", 2 * n_nodes + 10)
-    _check(
+    check(
         kwargs["max_nodes"] >= n_nodes,
         f"max_nodes={kwargs['max_nodes']} is below the requested n_nodes={n_nodes}",
     )
     seed = int(kwargs.pop("seed", 0))
-    x = _as_data(data)
+    x = as_data(data)
     diameter = 2.0 * float((x - x.mean(0)).norm(dim=1).max())
-    _check(diameter > 0.0, "all samples are identical: no map with more than 2 nodes exists")
+    check(diameter > 0.0, "all samples are identical: no map with more than 2 nodes exists")
     probe = cls(**kwargs)  # validates kwargs; maps radii to a_T
     # Bracket on u = log(radius). At r >= diameter nothing is ever inserted (nodes stay in
     # the data's convex hull), so the map keeps 2 nodes; 1e-3 diameter is assumed to give
@@ -64,7 +64,7 @@ def fit_to_size(
     raise _no_fit(tried, n_nodes, max_fits)
 
 
-def _threshold_at(probe: GWR, radius: float) -> float:
+def _threshold_at(probe: Map, radius: float) -> float:
     """The insertion threshold ``a_T`` whose activity is reached at ``radius`` (in (0, 1))."""
     a_T = float(probe.activity_at(radius))  # float64: exact far into the tails
     if not 0.0 < a_T < 1.0:

@@ -8,11 +8,9 @@
 * ``DQNLoss(double_dqn=True, delay_value=True)`` with a TD(0) value estimator of discount
   ``gamma``: the online network picks ``argmax_a' Q(s', a'; theta)``, the target network
   evaluates it, ``y = r + gamma^n * (1 - terminated) * Q(s', a*; theta^-)``;
-* the target network copied from the online one every ``target_update + 1`` optimiser steps
-  (``HardUpdate`` with that interval; the ``+ 1`` keeps the copies where TorchRL 0.14's
-  ``HardUpdate(target_update)`` made them, which every recorded learning curve used), an Adam
-  optimiser, and a ``TensorDictReplayBuffer`` over a ``LazyTensorStorage`` with its own
-  generator.
+* the target copied every ``target_update + 1`` optimiser steps (``HardUpdate``; where TorchRL
+  0.14's ``HardUpdate(target_update)`` copied), Adam, and a ``TensorDictReplayBuffer`` over a
+  ``LazyTensorStorage`` with its own generator.
 
 Options (the high level, Eq. 4/6): a transition that took ``M`` low-level steps carries
 ``steps_to_next_obs = M``. TorchRL's ``TD0Estimator.value_estimate`` reads that key and discounts

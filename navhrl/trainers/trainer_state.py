@@ -14,16 +14,13 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Self
+from typing import Any, Self
 
 import torch
 from tensordict import TensorDict
 from torchrl.envs import EnvBase
 
 from navhrl.state_io import load_tree, save_tree
-
-if TYPE_CHECKING:
-    from navhrl.trainers.navigation import NavigationTrainer
 
 __all__ = [
     "AGENT_KEYS",
@@ -48,7 +45,7 @@ def base_env(env: EnvBase) -> EnvBase:
     return getattr(env, "base_env", env)
 
 
-def _agent(trainer: NavigationTrainer) -> dict[str, Any]:
+def _agent(trainer: TrainerCheckpoints) -> dict[str, Any]:
     return {
         "kind": str(trainer.cfg.kind),
         "envs": trainer.cfg.envs,
@@ -61,7 +58,7 @@ def _state_or_none(part) -> Any:
     return None if part is None else part.state_dict()
 
 
-def trainer_state(t: NavigationTrainer) -> dict[str, Any]:
+def trainer_state(t: TrainerCheckpoints) -> dict[str, Any]:
     """The trainer's state as a tree of tensors, numbers, strings, lists and dicts."""
     obs = None if t._obs is None else t._obs.select(*OBS_KEYS).to_dict()
     return {
@@ -97,7 +94,7 @@ def trainer_state(t: NavigationTrainer) -> dict[str, Any]:
     }
 
 
-def load_trainer_state(t: NavigationTrainer, state: dict[str, Any]) -> None:
+def load_trainer_state(t: TrainerCheckpoints, state: dict[str, Any]) -> None:
     """Restore :func:`trainer_state`'s tree into ``t`` (an agent of the same kind, robots,
     cells and nodes; a part that ``t`` uses but the checkpoint lacks is an error naming it)."""
     mine = _agent(t)
@@ -129,7 +126,7 @@ def _load_part(part, state: dict[str, Any], key: str, what: str, setting: str) -
     part.load_state_dict(state[key])
 
 
-def _load_robots(t: NavigationTrainer, state: dict[str, Any]) -> None:
+def _load_robots(t: TrainerCheckpoints, state: dict[str, Any]) -> None:
     """The per-robot state: options, env poses, observation, episode sums, recent steps,
     repeated and last moves, and the learned target node."""
     t.tracker.load_state_dict(state["tracker"])
@@ -149,7 +146,7 @@ def _load_robots(t: NavigationTrainer, state: dict[str, Any]) -> None:
     _load_part(t.moves, state, "moves", "last moves", "no_reverse = true")
 
 
-def _load_records(t: NavigationTrainer, state: dict[str, Any]) -> None:
+def _load_records(t: TrainerCheckpoints, state: dict[str, Any]) -> None:
     """Counters, the best validated policy and the records."""
     c = state["counters"]
     t.episodes, t.env_steps = int(c["episodes"]), int(c["env_steps"])
