@@ -203,7 +203,7 @@ def test_navigate_stage_smoke_run_and_resume(tmp_path) -> None:
     rows = list(csv.DictReader((run / "learning_curve.csv").open()))
     assert rows[0]["episode"] == "0" and int(rows[-1]["episode"]) >= 12
     assert "PC-GWR node" in (run / "table1.md").read_text()
-    assert "Convergence Episodes" in (run / "table2.md").read_text()
+    assert "| Paradigm | Subgoals | Runs | Converged |" in (run / "table2.md").read_text()
     assert (run / "checkpoints" / "latest.json").is_file()
     assert summary["throughput"]["env_steps_per_s"] > 0
     final = summary["final_evaluation"]  # live chain and cache, fixed and random starts

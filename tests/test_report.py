@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from navhrl.report import aggregate, build_report, find_runs
-from navhrl.report.table2 import ordering
+from navhrl.stages.navigate_table2 import ordering
 from navhrl.tracking import Tracker
 
 

@@ -3,9 +3,10 @@ aggregated into one static page that opens offline.
 
 * Figure 9: greedy evaluation reward vs training episodes, mean and spread (min-max band,
   standard deviation as a darker band) over seeds per paradigm, with the success rate;
-* Table 2 (:mod:`navhrl.report.table2`): convergence episodes, first validation >= 90%, final
-  reward, average trajectory length and success per paradigm (mean +- std over seeds; markdown
-  and CSV), next to the paper's numbers, and the paradigms' order by the first validation;
+* Table 2 (the navigate stage's own :mod:`navhrl.stages.navigate_table2`): convergence episodes,
+  first validation >= 90%, final reward, average trajectory length and success per paradigm
+  (mean +- std over seeds; markdown and CSV), next to the paper's numbers, and the paradigms'
+  order by the first validation;
 * Table 1: H_DQN's subgoal per PC-GWR node during training (the first HRL-14 run, else the first
   HRL run);
 * Figures 4-7 and 10 of the earlier stages (the first run that has them).
@@ -21,14 +22,17 @@ import argparse
 import csv
 import html
 import json
-import re
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from navhrl.io import atomic_write_text
-from navhrl.report.table2 import (
+from navhrl.markdown import markdown_table, md_text
+from navhrl.stages.cells_analysis import cells_headline
+from navhrl.stages.maps_analysis import maps_headline
+from navhrl.stages.navigate_figures import figure9_over_seeds
+from navhrl.stages.navigate_table2 import (
     PAPER_TABLE2,
     TABLE2_HEADER,
     aggregate,
@@ -36,10 +40,8 @@ from navhrl.report.table2 import (
     paradigm_order,
     table2_cells,
     table2_csv,
+    table2_markdown,
 )
-from navhrl.stages.cells_analysis import cells_headline
-from navhrl.stages.maps_analysis import maps_headline
-from navhrl.stages.navigate_figures import figure9_over_seeds
 from navhrl.viz import save_figure
 
 __all__ = ["PAPER_TABLE2", "aggregate", "build_report", "find_runs", "report_main"]
@@ -89,29 +91,9 @@ def find_runs(folders: Sequence[str | Path]) -> dict[str, list[dict[str, Any]]]:
     return runs
 
 
-_MD_SPECIAL = re.compile(r"([\\`*_\[\]|])")
-
-
-def _md(value: Any) -> str:
-    """``value`` as literal markdown text: HTML characters as entities, markdown punctuation
-    backslash-escaped, line breaks as spaces (a value from a run's files never becomes markup)."""
-    text = html.escape(str(value), quote=False)
-    return _MD_SPECIAL.sub(r"\\\1", " ".join(text.splitlines()))
-
-
 def _h(value: Any) -> str:
     """``value`` as literal HTML text (also safe in a quoted attribute)."""
     return html.escape(str(value), quote=True)
-
-
-def _markdown_table(header: Sequence[Any], rows: list[Sequence[Any]]) -> str:
-    lines = ["| " + " | ".join(_md(h) for h in header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_md(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
-
-def table2_markdown(rows: list[dict[str, Any]]) -> str:
-    return _markdown_table(TABLE2_HEADER, [table2_cells(r) for r in rows])
 
 
 def figure9(nav_runs: list[dict[str, Any]]):
@@ -176,17 +158,21 @@ def _markdown_page(nav, rows, files, table1, t1, metrics, sources) -> str:
     md = ["# navhrl results", ""]
     md += [f"Runs aggregated: {len(nav)} navigation runs from {len(sources)} stage folders.", ""]
     if rows:
-        md += ["## Table 2", "", table2_markdown(rows), "", _md(ordering(rows)), ""]
+        md += ["## Table 2", "", table2_markdown(rows), "", md_text(ordering(rows)), ""]
     if "figure9.png" in files:
         md += ["## Figure 9", "", "![Figure 9](figure9.png)", ""]
     if table1:
-        heading = f"## Table 1 ({_md(t1['paradigm'])}, seed {_md(t1.get('seed'))})"
-        md += [heading, "", _markdown_table(*_markdown_table_to_rows(table1)), ""]
+        heading = f"## Table 1 ({md_text(t1['paradigm'])}, seed {md_text(t1.get('seed'))})"
+        md += [heading, "", markdown_table(*_markdown_table_to_rows(table1)), ""]
     if metrics:
-        md += ["## Cells and maps", ""] + [f"- **{_md(k)}**: {_md(v)}" for k, v in metrics] + [""]
+        md += (
+            ["## Cells and maps", ""]
+            + [f"- **{md_text(k)}**: {md_text(v)}" for k, v in metrics]
+            + [""]
+        )
     for name, caption in files.items():
         if name != "figure9.png":
-            md += [f"### {_md(caption)}", "", f"![{_md(caption)}]({_md(name)})", ""]
+            md += [f"### {md_text(caption)}", "", f"![{md_text(caption)}]({md_text(name)})", ""]
 
     return "\n".join(md)
 

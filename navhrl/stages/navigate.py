@@ -47,6 +47,7 @@ from navhrl.stages.navigate_analysis import (
     table2_row,
 )
 from navhrl.stages.navigate_figures import figure9, figure10
+from navhrl.stages.navigate_table2 import aggregate, table2_markdown
 from navhrl.tracking import log_figures, log_metrics, log_summary
 from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
 from navhrl.transforms import EncoderTransform, MapTransform, PoseCacheTransform
@@ -223,17 +224,6 @@ def _csv(rows: list[dict[str, Any]]) -> str:
     writer.writeheader()
     writer.writerows(rows)
     return buf.getvalue()
-
-
-def _table2_markdown(label: str, row: dict[str, Any]) -> str:
-    conv = row["convergence_episode"]
-    return (
-        "| Paradigm | Subgoal Number | Convergence Episodes | Reward | Avg. Trajectory Length "
-        "| Success | Episodes |\n|---|---|---|---|---|---|---|\n"
-        f"| {label} | {row['subgoals']} | {'-' if conv is None else conv} "
-        f"| {row['final_reward']:.2f} | {row['avg_trajectory_length']:.1f} "
-        f"| {row['success_rate']:.2f} | {row['episodes']} |\n"
-    )
 
 
 def navigate_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
@@ -437,7 +427,8 @@ def _write_results(
         for c in trainer.subgoal_table
     ]
     atomic_write_text(run_dir / "table1.csv", _csv(rows))
-    atomic_write_text(run_dir / "table2.md", _table2_markdown(label, table2))
+    run = {"paradigm": label, "table2": table2, "curve": trainer.history, "seed": agent.seed}
+    atomic_write_text(run_dir / "table2.md", table2_markdown(aggregate([run])))
     write_json(run_dir / "trajectory.json", final["trajectory"])
     save_figure(
         figure10(setup["world"], final["trajectory"], setup["centroid"], setup["edges"]),

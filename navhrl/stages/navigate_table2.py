@@ -1,5 +1,6 @@
-"""Table 2 over runs: each paradigm's convergence, first validation, reward, length and success,
-mean and spread over seeds, beside the paper's Table 2 (Section 5.4.2)."""
+"""Table 2 (Section 5.4.2) of one run or of many: each paradigm's convergence, first validation,
+reward, length and success, mean and spread over seeds, beside the paper's Table 2. The
+navigate stage writes it for its run, the report over every run it finds."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import io
 import math
 import statistics
 from typing import Any
+
+from navhrl.markdown import markdown_table
 
 __all__ = [
     "PAPER_TABLE2",
@@ -19,6 +22,7 @@ __all__ = [
     "paradigm_order",
     "table2_cells",
     "table2_csv",
+    "table2_markdown",
 ]
 
 
@@ -219,3 +223,8 @@ def table2_csv(rows: list[dict[str, Any]]) -> str:
             out[f"{k}_mean"], out[f"{k}_std"] = r[k]
         writer.writerow(out)
     return buf.getvalue()
+
+
+def table2_markdown(rows: list[dict[str, Any]]) -> str:
+    """Table 2 of :func:`aggregate`'s rows as a markdown table."""
+    return markdown_table(TABLE2_HEADER, [table2_cells(r) for r in rows])
