@@ -13,6 +13,9 @@ run (Figure 9) is given for mean episode lengths of 427 (Table 2's HRL) and 1000
     python -m benchmarks.bench_navigate [--smoke] [--threads 1] [--steps 2000] [--only GROUP ...]
         [overrides ...]
 
+The ``evaluations`` rows train with the config's evaluations (``agent.eval_every``; e.g.
+``agent.eval_every=100`` for a shorter run) inline and in a forked process, side by side.
+
 It uses the cached networks of the default config, or of the config the Hydra ``overrides`` give
 (e.g. ``experiment=paper``; ``navhrl stage=maps`` trains them; the first call trains them if
 missing, which takes long); ``--smoke`` uses ``debug=smoke``'s tiny networks. Every row runs
@@ -315,6 +318,65 @@ def overlap_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> l
     ]  # fmt: skip
 
 
+def pipelined_rows(agent, make_env, setup: dict, steps: int, blocks: int = 6) -> list[dict]:
+    """The training loop with each step's storing and updates in a forked learner process
+    while the next step acts (``agent.pipelined_learning``; the policy one step staler), against
+    the loop as it is; one trainer, the two alternating in ``blocks`` blocks (each pipelined
+    block forks the process, and hands the learners' state back at its end: timed); medians."""
+    trainer = _phase2_trainer(agent, make_env, setup)
+
+    def configure(pipelined: bool) -> None:
+        trainer.cfg.pipelined_learning = pipelined
+
+    inline, pipelined = _alternated(trainer, steps, blocks, configure)
+    name = f"HRL, agent=hrl ({agent.envs} robots), alternated"
+    return [
+        {"what": f"{name}: learning after acting", "envs": agent.envs,
+         "steps_per_s": inline, "x_inline": 1.0},
+        {"what": f"{name}: learning in a forked process beside the next step",
+         "envs": agent.envs, "steps_per_s": pipelined, "x_inline": pipelined / inline},
+    ]  # fmt: skip
+
+
+def evaluation_rows(
+    agent, make_env, setup: dict, blocks: int = 3, intervals: int = 3
+) -> list[dict]:
+    """Training with its greedy evaluations (every ``agent.eval_every`` episodes, the fixed
+    start and the validation starts as configured) run inline against in a forked process
+    (:mod:`navhrl.trainers.background_evaluation`): one trainer, the two alternating in
+    ``blocks`` blocks of ``intervals`` evaluation intervals each; medians of env steps/s. Each
+    block is one ``train()`` call whose last evaluation is waited for, so the forked process
+    hides at most ``intervals - 1`` of a block's evaluations: the row understates what it hides
+    in a run, where only the last one is waited for."""
+    trainer = make_trainer(agent, {**setup, "make_env": make_env})
+    trainer.run_steps(max(1, max(agent.low.warmup, agent.high.warmup) // agent.envs + 1))
+    trainer.episodes = max(trainer.episodes, agent.phase1_episodes)
+    every = agent.eval_every
+    rates: dict[bool, list[float]] = {False: [], True: []}
+    shares: list[float] = []
+    for _ in range(blocks):
+        for background in (False, True):
+            trainer.cfg.background_evaluation = background
+            trainer.next_eval = trainer.episodes - trainer.episodes % every + every
+            start, steps0, eval0 = time.perf_counter(), trainer.env_steps, trainer.timings["eval"]
+            trainer.train(trainer.next_eval + (intervals - 1) * every)
+            wall = time.perf_counter() - start
+            rates[background].append((trainer.env_steps - steps0) / wall)
+            if not background:
+                shares.append((trainer.timings["eval"] - eval0) / wall)
+    inline, forked = statistics.median(rates[False]), statistics.median(rates[True])
+    trainer.cfg.background_evaluation = True
+    forks = trainer._evaluates_in_background()
+    where = "in a forked process" if forks else "asked for a forked process, ran inline (no core)"
+    name = f"HRL, agent=hrl ({agent.envs} robots), evaluations every {every} episodes"
+    return [
+        {"what": f"{name}, inline ({100 * statistics.median(shares):.0f}% of the time)",
+         "envs": agent.envs, "steps_per_s": inline, "x_inline": 1.0},
+        {"what": f"{name}, {where}", "envs": agent.envs,
+         "steps_per_s": forked, "x_inline": forked / inline},
+    ]  # fmt: skip
+
+
 def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
     """The throughput rows: ``(name, agent config, env factory, learn, env steps)``; ``learn``
     is True, False (acting and env only) or ``"torchrl"`` (through ``DQNLoss``)."""
@@ -365,7 +427,9 @@ def throughput_runs(cfg, cached, live, steps: int) -> list[tuple]:
 
 
 #: the groups of rows, in the order they run
-GROUPS = ("latency", "update", "act", "throughput", "replayed", "overlap")
+GROUPS = (
+    "latency", "update", "act", "throughput", "replayed", "overlap", "pipelined", "evaluations"
+)  # fmt: skip
 
 
 def main() -> None:
@@ -420,6 +484,10 @@ def main() -> None:
         rows += replayed_rows(agent_config(cfg), cached, setup, args.steps)
     if "overlap" in groups:
         rows += overlap_rows(agent_config(cfg), cached, setup, args.steps)
+    if "pipelined" in groups:
+        rows += pipelined_rows(agent_config(cfg), cached, setup, args.steps)
+    if "evaluations" in groups:
+        rows += evaluation_rows(agent_config(cfg), cached, setup)
     report(
         "navigate" + ("_smoke" if args.smoke else ""),
         rows,
@@ -430,6 +498,7 @@ def main() -> None:
             "x_torchrl",
             "x_per_batch",
             "x_serial",
+            "x_inline",
             "gflop_s",
             "envs",
             "batch",

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import sys
 import typing
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -206,6 +207,10 @@ def _check_relations(cfg: DictConfig) -> None:
             if _is_int(size) and _is_int(value) and value > size:
                 allowed = f"at most agent.{level}.buffer_size={size}"
                 raise ConfigError(f"agent.{level}.{key}", value, allowed)
+    pipelined = _select(cfg, "agent.pipelined_learning")
+    if pipelined is True and (str(_select(cfg, "device")) != "cpu" or sys.platform != "linux"):
+        allowed = "false: the learner process needs a CPU trainer under Linux (fork)"
+        raise ConfigError("agent.pipelined_learning", pipelined, allowed)
 
 
 # ------------------------------------------------------------------ unknown keys

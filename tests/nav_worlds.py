@@ -150,3 +150,38 @@ def small_agent(kind: str = "hrl", **overrides) -> AgentConfig:
     for key, value in overrides.items():
         setattr(cfg, key, value)
     return cfg
+
+
+def same(a, b) -> bool:
+    """Equal trees of dicts, lists, tensors and numbers (NaNs equal: compared by ``repr``)."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, torch.Tensor):
+        return torch.equal(a, b)
+    return repr(a) == repr(b)
+
+
+def checkpoints_in_order(folder) -> list:
+    """The checkpoint folders ``ep-<episodes>`` under ``folder``, oldest first."""
+    return sorted(folder.glob("ep-*"), key=lambda p: int(p.name.split("-")[1]))
+
+
+def corridor_recipe_trainer(kind: str, cfg: AgentConfig | None = None, **settings):
+    """A trainer of the default recipe's rules (HRL: the learned target node, hindsight, action
+    repeat, neighbour subgoals on a chain of 4 nodes) on the corridor, 30 episodes, validated,
+    evaluated and checkpointed every 5 episodes; ``settings``: further agent settings."""
+    world = World(CORRIDOR)
+    cache = coordinate_cache(world, 0.5, bands=4)
+    base = cfg or small_agent(
+        kind, envs=4, eval_episodes=2, episodes=30, eval_every=5, checkpoint_every=5
+    )
+    cfg = dataclasses.replace(
+        base, validation_episodes=6, **(RECIPE_RULES if kind == "hrl" else {}), **settings
+    )
+    make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.6, max_steps=80)
+    edges = torch.tensor([[0, 1], [1, 2], [2, 3]]) if kind == "hrl" else None
+    return build_trainer(
+        cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], subgoal_edges=edges
+    )

@@ -83,7 +83,7 @@ def test_both_evaluations_in_one_loop_give_each_its_own_episodes(kind) -> None:
     (success, reward, length, option statistics) and episode of the two evaluations run apart."""
     trainer = _trainer(6, kind)
     trainer.train()
-    fixed, val = trainer._evaluate_with_validation()
+    fixed, val = (trainer._row(*part) for part in trainer._validated_episodes())
     joint_episodes = trainer.last_episodes
     alone_val = trainer.evaluate(trainer.validation_env, seed=trainer.validation_seed)
     alone_fixed = trainer.evaluate()

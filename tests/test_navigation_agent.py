@@ -14,6 +14,7 @@ from torchrl.envs.transforms import Transform
 from navhrl.envs import World
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.stages.navigate import make_trainer
+from navhrl.trainers.agent_step import low_transitions
 from navhrl.trainers.evaluation import distinct_starts
 from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.navigation import NavigationTrainer
@@ -575,7 +576,7 @@ def test_flat_agent_stores_extrinsic_transitions(corridor) -> None:
     world, cache = corridor
     trainer = _trainer(world, cache, kind="ddqn")
     infos = _run(trainer, (5.0, 2.0), action=0, subgoal=0, steps=10)
-    td = trainer._low_transitions(infos[-1])
+    td = low_transitions(infos[-1], trainer.hierarchical)
     assert set(td.keys()) == {"place_cells", "action", "next"}
     assert float(td["next", "reward"][0, 0]) == 2.0 and bool(td["next", "terminated"][0, 0])
 
@@ -584,7 +585,7 @@ def test_low_level_transition_keeps_the_subgoal(corridor) -> None:
     world, cache = corridor
     trainer = _trainer(world, cache)
     infos = _run(trainer, (5.0, 2.0), action=4, subgoal=3, steps=1)
-    td = trainer._low_transitions(infos[0])
+    td = low_transitions(infos[0], trainer.hierarchical)
     goal = torch.nn.functional.one_hot(torch.tensor([3]), 4).float()
     assert torch.equal(td["subgoal"], goal) and torch.equal(td["next", "subgoal"], goal)
     assert torch.equal(td["place_cells"], infos[0]["cells"])

@@ -76,6 +76,11 @@ BAD = [
     (["map.nodes=1"], "map.nodes=1", r"an integer >= 2 \(the PC-GWR.s n_nodes must be >= 2, got 1"),
     (["env.body_radius=0"], "env.body_radius=0.0", "a number > 0"),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
+    (
+        ["agent.pipelined_learning=true", "device=cuda"],
+        "agent.pipelined_learning=True",
+        "a CPU trainer under Linux",
+    ),
     (["explore.turning_frames=3"], "explore.turning_frames=3", "at least 33 frames"),
     (["debug=smoke", "explore.forward_frames=5"], "explore.forward_frames=5", "at least 9 frames"),
     (["explore.random_walk_frames=0"], "explore.random_walk_frames=0", "baseline network"),

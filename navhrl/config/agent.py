@@ -249,6 +249,14 @@ class AgentConfig:
     final_eval_episodes: int = 256
     #: training episodes between checkpoints (and at the end)
     checkpoint_every: int = 500
+    #: run the training-time evaluations in a forked process beside training (the same figures;
+    #: on a CPU under Linux where a second process of `threads` threads has cores of its own,
+    #: else inline; :mod:`navhrl.trainers.background_evaluation`)
+    background_evaluation: bool = True
+    #: store and learn each step's transitions in a forked process while the next step acts
+    #: (two cores; the policy acts one step staler; CPU under Linux;
+    #: :mod:`navhrl.trainers.pipelined_learning`)
+    pipelined_learning: bool = False
     #: continue from the agent's checkpoints if there are any
     resume: bool = True
     #: converged: reward stays within 10% of its final plateau ...

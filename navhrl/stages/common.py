@@ -90,8 +90,9 @@ def make_renderer(cfg: DictConfig) -> PanoramaRenderer:
 
 
 #: config entries that never change a cached artefact (how results are analysed, whether a run
-#: resumes, how many episodes the final evaluation of a trained agent runs)
-ANALYSIS_KEYS = ("analysis", "resume", "final_eval_episodes")
+#: resumes, how many episodes the final evaluation of a trained agent runs, where the
+#: training-time evaluations run)
+ANALYSIS_KEYS = ("analysis", "resume", "final_eval_episodes", "background_evaluation")
 #: options added after artefacts were cached, at the value that reproduces what was there
 #: before: left out of the hash, so adding an option does not orphan the caches and checkpoints
 NEUTRAL = {
@@ -110,6 +111,7 @@ NEUTRAL = {
     ("agent", "discount_unit"): "step",
     ("agent", "option_unit"): "step",
     ("agent", "node_change_per"): "step",
+    ("agent", "pipelined_learning"): False,
 }
 #: options that shape only the head-direction network and the HD-GWR: left out of the keys of
 #: the folders they share with the place-cell artefacts (encoders, maps) and of the agent's,

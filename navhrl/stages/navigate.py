@@ -440,7 +440,9 @@ def _write_results(
 def _throughput(
     wall: float, new_episodes: int, new_steps: int, t: dict[str, float]
 ) -> dict[str, Any]:
-    """Wall time, episodes and env steps of this call's training, and where the time went."""
+    """Wall time, episodes and env steps of this call's training, and where the time went
+    (``learn``: with ``pipelined_learning`` the time acting waited for the learner process;
+    ``eval``: the evaluations' own seconds, also where they ran beside training)."""
     train_s = t["act_env"] + t["learn"]
     out = {
         "wall_seconds": wall,

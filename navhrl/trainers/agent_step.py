@@ -39,7 +39,7 @@ from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, in
 from navhrl.trainers.subgoals import SubgoalRules
 from navhrl.trainers.trainer_state import OBS_KEYS
 
-__all__ = ["AgentStep"]
+__all__ = ["AgentStep", "low_transitions"]
 
 
 class AgentStep:
@@ -285,3 +285,33 @@ class AgentStep:
             m = mask.reshape(n, *([1] * (fresh[key].ndim - 1)))
             out[key] = torch.where(m, fresh[key], next_obs[key])
         return out
+
+
+def low_transitions(info: dict[str, torch.Tensor], hierarchical: bool) -> TensorDict:
+    """A step's low-level transitions ``({s, g}, a, r^i, {s', g})`` (Section 4.3; flat:
+    ``(s, a, r^e, s')``), one per robot, from the step's ``info``."""
+    n = info["action"].shape[0]
+
+    def col(x: torch.Tensor) -> torch.Tensor:
+        return x.reshape(n, 1)
+
+    if hierarchical:
+        now = {"place_cells": info["cells"], "subgoal": info["subgoal"]}
+        nxt = {
+            "place_cells": info["next_cells"],
+            "subgoal": info["subgoal"],
+            "reward": col(info["r_i"]),
+            "terminated": col(info["low_terminated"]),
+            "done": col(info["low_terminated"] | info["option_end"]),
+        }
+    else:
+        now = {"place_cells": info["cells"]}
+        nxt = {
+            "place_cells": info["next_cells"],
+            "reward": col(info["r_e"]),
+            "terminated": col(info["terminated"]),
+            "done": col(info["done"]),
+        }
+    return TensorDict(
+        **now, action=info["action"], next=TensorDict(**nxt, batch_size=[n]), batch_size=[n]
+    )

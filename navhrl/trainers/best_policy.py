@@ -13,16 +13,22 @@ stopping does; the test starts stay unseen.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
 from torch import nn
 
-__all__ = ["BestPolicy"]
+__all__ = ["BestPolicy", "copy_weights"]
+
+#: a Q-network, or its weights (a state dict)
+Weights = nn.Module | Mapping[str, torch.Tensor]
 
 
-def _copy(module: nn.Module) -> dict[str, torch.Tensor]:
-    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+def copy_weights(net: Weights) -> dict[str, torch.Tensor]:
+    """A copy of a network's state dict (of ``net`` itself if it is one)."""
+    state = net.state_dict() if isinstance(net, nn.Module) else net
+    return {k: v.detach().clone() for k, v in state.items()}
 
 
 class BestPolicy:
@@ -42,15 +48,15 @@ class BestPolicy:
         episode: int,
         success: float,
         reward: float,
-        nets: dict[str, nn.Module],
+        nets: Mapping[str, Weights],
         goal_visits: torch.Tensor,
     ) -> bool:
-        """Keep ``nets`` (name -> online Q-network) if ``(success, reward)`` is at least as good
-        as the best so far; return whether they were kept."""
+        """Keep ``nets`` (name -> online Q-network or its weights) if ``(success, reward)`` is
+        at least as good as the best so far; return whether they were kept."""
         if (success, reward) < (self.success, self.reward):
             return False
         self.episode, self.success, self.reward = int(episode), float(success), float(reward)
-        self.weights = {name: _copy(net) for name, net in nets.items()}
+        self.weights = {name: copy_weights(net) for name, net in nets.items()}
         self.goal_visits = goal_visits.detach().clone()
         return True
 

@@ -17,6 +17,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
+from navhrl.trainers.best_policy import copy_weights
 from navhrl.trainers.evaluation import (
     EpisodeTally,
     count_options,
@@ -45,21 +46,113 @@ def _reset(env: EnvBase, seed: int) -> TensorDictBase:
 class GreedyEvaluation:
     """Greedy evaluations of the trainer's policy (epsilon 0 at both levels) and their records."""
 
-    def _evaluate_and_record(self, on_eval, bar) -> None:
+    @property
+    def eval_seed(self) -> int:
+        """The seed of the fixed-start evaluations' start headings."""
+        return self.cfg.seed + 10_000
+
+    @property
+    def validation_seed(self) -> int:
+        """The seed of the validation starts: neither the fixed-start evaluations'
+        (``seed + 10000``) nor the final evaluation's (``seed + 20000``)."""
+        return self.cfg.seed + 30_000
+
+    def keep_best_policy(self) -> dict[str, Any]:
+        """Load the best validated policy (:attr:`best`) into the networks, to be evaluated
+        as the run's result; return its evaluation (episode, validation success and reward).
+        Without validation (``validation_episodes = 0``) the networks stay the last ones."""
         if self.validation_env is None:
-            row, val = self.evaluate(), None
-        else:
-            row, val = self._evaluate_with_validation()
-        row.update(self._training_statistics())
-        if val is not None:
+            return {"episode": self.episodes, "success": None, "reward": None}
+        self.goal_visits = self.best.restore(self._policy_nets())
+        return self.best.summary()
+
+    def _evaluation_request(self) -> dict[str, Any]:
+        """An evaluation of the current policy: what it needs (``request``: counts, weights,
+        the target's node counts; copies) and what its row records beside it, taken now
+        (learning and training statistics, Table 1's subgoals; the training counters restart)."""
+        weights = {name: copy_weights(net) for name, net in self._policy_nets().items()}
+        request = {
+            "episode": self.episodes,
+            "env_steps": self.env_steps,
+            "weights": weights,
+            "goal_visits": self.goal_visits.clone(),
+        }
+        subgoals = self.subgoals() if self.hierarchical and self.node_cells is not None else None
+        self.next_eval = self.episodes - self.episodes % self.cfg.eval_every + self.cfg.eval_every
+        return {
+            "request": request,
+            "learning": self._learning_statistics(),
+            "training": self._training_statistics(),
+            "subgoals": subgoals,
+        }
+
+    @torch.no_grad()
+    def _evaluation_result(self, request: dict[str, Any]) -> dict[str, Any]:
+        """The greedy episodes of a request (:meth:`_evaluation_request`), run as of it: its
+        weights, node counts and counts in the trainer meanwhile, the trainer's own put back
+        after. Each evaluation's figures, the fixed start's trajectory and episodes, the
+        seconds it took."""
+        start = time.perf_counter()
+        nets = self._policy_nets()
+        own = {name: copy_weights(net) for name, net in nets.items()}
+        counts = (self.goal_visits.clone(), self.episodes, self.env_steps)
+        try:
+            for name, net in nets.items():
+                net.load_state_dict(request["weights"][name])
+            self.goal_visits = request["goal_visits"].clone()
+            self.episodes, self.env_steps = request["episode"], request["env_steps"]
+            if self.validation_env is None:
+                obs = _reset(self.eval_env, self.eval_seed)
+                size = [int(self.eval_env.batch_size[0])]
+                parts = self._greedy_episodes(self.eval_env, obs, size, True)
+            else:
+                parts = self._validated_episodes()
+        finally:
+            for name, net in nets.items():
+                net.load_state_dict(own[name])
+            self.goal_visits, self.episodes, self.env_steps = counts
+        return {
+            "parts": parts,
+            "last_trajectory": self.last_trajectory,
+            "last_episodes": self.last_episodes,
+            "seconds": time.perf_counter() - start,
+        }
+
+    def _record_evaluation(
+        self, pending: dict[str, Any], result: dict[str, Any], on_eval, bar
+    ) -> None:
+        """Append an evaluation's row to the learning curve (the fixed start's figures, the
+        statistics taken with the request, the validation's success and reward), offer its
+        policy to :attr:`best`, record Table 1's column, report the row (``bar``, ``on_eval``)."""
+        request = pending["request"]
+        rows = [
+            {
+                "episode": request["episode"],
+                "env_steps": request["env_steps"],
+                **figures,
+                **pending["learning"],
+                **options,
+            }
+            for figures, options in result["parts"]
+        ]
+        row = {**rows[0], **pending["training"]}
+        if len(rows) > 1:
+            val = rows[1]
             self.best.offer(
-                self.episodes, val["success"], val["reward"], self._policy_nets(), self.goal_visits
+                request["episode"],
+                val["success"],
+                val["reward"],
+                request["weights"],
+                request["goal_visits"],
             )
             row.update({"val_success": val["success"], "val_reward": val["reward"]})
         self.history.append(row)
-        if self.hierarchical and self.node_cells is not None:
-            self.subgoal_table.append({"episode": self.episodes, "subgoals": self.subgoals()})
-        self.next_eval = self.episodes - self.episodes % self.cfg.eval_every + self.cfg.eval_every
+        if pending["subgoals"] is not None:
+            column = {"episode": request["episode"], "subgoals": pending["subgoals"]}
+            self.subgoal_table.append(column)
+        self.last_trajectory = result["last_trajectory"]
+        self.last_episodes = result["last_episodes"]
+        self.timings["eval"] += result["seconds"]
         if bar is not None:
             bar.set_postfix(
                 reward=f"{row['reward']:.2f}",
@@ -86,15 +179,29 @@ class GreedyEvaluation:
         steps and the others get its episode (from the fixed start with compass headings, at
         most 8 robots step). On the live chain "the same" holds up to the encoder's float
         rounding, which on some CPUs depends on how many frames it encodes at once."""
+        start = time.perf_counter()
         env = self.eval_env if env is None else env
         obs = _reset(env, self.eval_seed if seed is None else int(seed))
-        return self._greedy_episodes(env, obs, [int(env.batch_size[0])], once_per_start)[0]
+        parts = self._greedy_episodes(env, obs, [int(env.batch_size[0])], once_per_start)
+        self.timings["eval"] += time.perf_counter() - start
+        return self._row(*parts[0])
+
+    def _row(self, figures: dict[str, float], options: dict[str, float]) -> dict[str, Any]:
+        """A learning-curve row of an evaluation's figures at the current state."""
+        return {
+            "episode": self.episodes,
+            "env_steps": self.env_steps,
+            **figures,
+            **self._learning_statistics(),
+            **options,
+        }
 
     @torch.no_grad()
-    def _evaluate_with_validation(self) -> tuple[dict[str, Any], dict[str, Any]]:
-        """:meth:`evaluate` of the fixed start and of the validation starts, the two batches
-        stepped as one (:attr:`joint_eval_env`, the robots of both in its poses): each robot's
-        episode is the one it has in its own env, at the cost of one loop instead of two."""
+    def _validated_episodes(self) -> list[tuple[dict[str, float], dict[str, float]]]:
+        """:meth:`_greedy_episodes` of the fixed start and of the validation starts, the two
+        batches stepped as one (:attr:`joint_eval_env`, the robots of both in its poses): each
+        robot's episode is the one it has in its own env, at the cost of one loop instead of
+        two."""
         fixed = _reset(self.eval_env, self.eval_seed)
         val = _reset(self.validation_env, self.validation_seed)
         parts = [base_env(self.eval_env).get_state(), base_env(self.validation_env).get_state()]
@@ -107,16 +214,14 @@ class GreedyEvaluation:
         )
         obs = torch.cat([fixed.select(*OBS_KEYS), val.select(*OBS_KEYS)])
         sizes = [fixed.shape[0], val.shape[0]]
-        fixed_row, val_row = self._greedy_episodes(self.joint_eval_env, obs, sizes, True)
-        return fixed_row, val_row
+        return self._greedy_episodes(self.joint_eval_env, obs, sizes, True)
 
     def _greedy_episodes(
         self, env: EnvBase, obs: TensorDictBase, sizes: list[int], once_per_start: bool
-    ) -> list[dict[str, Any]]:
+    ) -> list[tuple[dict[str, float], dict[str, float]]]:
         """Greedy episodes of the robots of ``env`` from ``obs``, in consecutive groups of
-        ``sizes`` robots: each group's figures (:meth:`evaluate`); the first group's trajectory
-        and episodes are kept."""
-        start = time.perf_counter()
+        ``sizes`` robots: each group's figures (reward, success, length; :meth:`evaluate`) and
+        option statistics; the first group's trajectory and episodes are kept."""
         n = sum(sizes)
         tracker = OptionTracker(
             n, self.n_cells, self.cfg.gamma, self.device, self.smdp, self.per_decision
@@ -149,15 +254,8 @@ class GreedyEvaluation:
                 tally.add(group, None if decided is None else decided[a:b])
         self.last_trajectory = tallies[0].trajectory
         self.last_episodes = tallies[0].episodes()
-        self.timings["eval"] += time.perf_counter() - start
         return [
-            {
-                "episode": self.episodes,
-                "env_steps": self.env_steps,
-                **tally.summary(),
-                **self._learning_statistics(),
-                **option_statistics("eval", counts),
-            }
+            (tally.summary(), option_statistics("eval", counts))
             for tally, counts in zip(tallies, options, strict=True)
         ]
 

@@ -36,29 +36,27 @@ from __future__ import annotations
 import copy
 import logging
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
-from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import Categorical
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from navhrl.config import AgentConfig, LevelConfig
-from navhrl.io import read_json, read_memmap_tensordict
 from navhrl.losses import DISTANCES, double_dqn_loss, replayed_batch, replayed_loss
 from navhrl.modules.qnets import QNet
-from navhrl.state_io import load_tree, save_tree
+from navhrl.trainers.replay_memory import ReplayMemory
 
 __all__ = ["DoubleDQN", "input_noise", "learner_for"]
 
 log = logging.getLogger(__name__)
 
 
-class DoubleDQN:
+class DoubleDQN(ReplayMemory):
     """Double-DQN learner of one level (or of the flat baseline).
 
     Args:
@@ -122,9 +120,8 @@ class DoubleDQN:
         self._build_policy(eps_init, eps_end, int(eps_anneal))
         self._build_loss(loss_function, gamma, lr, int(target_update))
         self.batch_size = int(batch_size)
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(int(buffer_size), device=self.device),
-            generator=torch.Generator(device=self.device).manual_seed(int(seed)),
+        self.buffer = self._new_buffer(
+            int(buffer_size), torch.Generator(device=self.device).manual_seed(int(seed))
         )
         unknown = sorted(set(input_noise or {}) - set(self.in_keys))
         if unknown:
@@ -348,58 +345,6 @@ class DoubleDQN:
         if "noise_rng" in state:  # checkpoints written before input noise existed have none
             self.noise_rng.set_state(state["noise_rng"])
 
-    def save_buffer(self, path: str | Path) -> None:
-        """The replay memory, its write cursor and its sampling generator as one safetensors
-        file (tensors; the rest as JSON in its header, with a digest; no pickle). An empty
-        memory writes nothing."""
-        if not len(self.buffer):
-            return
-        storage = self.buffer.storage
-        state = self.buffer.state_dict()
-        rng_state, rng_device = state["_rng"]
-        tree = {
-            "format": _REPLAY_FORMAT,
-            "capacity": int(storage.max_size),
-            "rows": len(storage),
-            "data": storage.get(torch.arange(len(storage))).to_dict(),
-            "writer": self.buffer.writer.state_dict(),
-            "sampler": state["_sampler"],
-            "rng": rng_state,
-            "rng_device": str(rng_device),
-        }
-        save_tree(path, tree)
-
-    def load_buffer(self, path: str | Path) -> None:
-        """Restore :meth:`save_buffer`'s memory from ``path``, verified first. A missing file
-        means an empty memory; a folder ``path`` without its suffix is read as the TorchRL
-        ``dumps`` folder of older checkpoints (its tensors and JSON only: ``prefetch.pkl`` and
-        ``transform.t`` are never read)."""
-        path = Path(path)
-        legacy = path.with_suffix("")
-        if path.is_file():
-            tree = load_tree(path, _advice(path.parent))
-        elif legacy.is_dir():
-            tree = _read_torchrl_dump(legacy)
-        else:
-            return
-        self._restore_buffer(tree, path)
-
-    def _restore_buffer(self, tree: dict[str, Any], path: Path) -> None:
-        storage = self.buffer.storage
-        if tree.get("format") != _REPLAY_FORMAT or int(tree["capacity"]) != storage.max_size:
-            raise ValueError(
-                f"{path} holds a replay memory of capacity {tree.get('capacity')} (format "
-                f"{tree.get('format')!r}), this learner's has {storage.max_size}: use another "
-                "agent folder or agent.resume=false"
-            )
-        data = TensorDict(tree["data"], batch_size=[int(tree["rows"])]).to(self.device)
-        storage.set(torch.arange(data.shape[0]), data)
-        self.buffer.writer.load_state_dict(dict(tree["writer"]))
-        self.buffer.sampler.load_state_dict(dict(tree["sampler"]))
-        rng = torch.Generator(device=tree.get("rng_device") or self.device)
-        rng.set_state(tree["rng"])
-        self.buffer.set_rng(rng)
-
 
 def input_noise(
     cfg: AgentConfig, cell_stats: tuple[torch.Tensor, torch.Tensor] | None
@@ -470,32 +415,3 @@ def _check_settings(
             f"need eps_anneal >= 1 and 1 <= batch_size <= buffer_size, got {eps_anneal}, "
             f"{batch_size}, {buffer_size}"
         )
-
-
-_REPLAY_FORMAT = "navhrl-replay-1"
-
-
-def _advice(checkpoint: Path) -> str:
-    return f"delete the checkpoint folder {checkpoint} to resume from an earlier one"
-
-
-def _read_torchrl_dump(folder: Path) -> dict[str, Any]:
-    """The replay memory of a TorchRL ``ReplayBuffer.dumps`` folder, read without unpickling:
-    the storage's memory-mapped tensors (each file's size checked), the writer's and the
-    storage's JSON and the generator state; ``prefetch.pkl`` and ``transform.t`` are ignored."""
-    advice = _advice(folder.parent)
-    length = int(read_json(folder / "storage" / "storage_metadata.json", advice)["len"])
-    data = read_memmap_tensordict(folder / "storage", advice)
-    writer = read_json(folder / "writer" / "metadata.json", advice)
-    rng = read_memmap_tensordict(folder / "rng_state", advice)["rng_state"]
-    log.warning("%s is a replay memory of an older navhrl (no digest): sizes checked", folder)
-    return {
-        "format": _REPLAY_FORMAT,
-        "capacity": int(data.shape[0]),
-        "rows": length,
-        "data": data[:length].clone().to_dict(),
-        "writer": {"_cursor": int(writer["cursor"]), "_write_count": int(writer["write_count"])},
-        "sampler": {},
-        "rng": rng.clone(),
-        "rng_device": None,
-    }

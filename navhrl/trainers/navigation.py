@@ -31,11 +31,15 @@ the fixed start in a separate env and appends a row to :attr:`history`; every
 ``checkpoint_every`` episodes :meth:`save` (:mod:`navhrl.trainers.trainer_state`) writes
 everything needed to continue the same run: networks, target networks, optimisers, replay
 memories, epsilon and counters, the in-flight episodes and options, the env state and the random
-generators.
+generators. Where a core is free the evaluations run in a forked process beside training
+(:mod:`navhrl.trainers.background_evaluation`); with ``pipelined_learning`` the learners do
+(:mod:`navhrl.trainers.pipelined_learning`).
 """
 
 from __future__ import annotations
 
+import logging
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -51,18 +55,23 @@ from navhrl.config import AgentConfig
 from navhrl.envs.motion import COMPASS_NAMES
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 from navhrl.trainers.action_repeat import ActionRepeat
-from navhrl.trainers.agent_step import AgentStep
+from navhrl.trainers.agent_step import AgentStep, low_transitions
+from navhrl.trainers.background_evaluation import EvaluationRunner
 from navhrl.trainers.best_policy import BestPolicy
 from navhrl.trainers.evaluation import count_options, new_option_counts
+from navhrl.trainers.forked_worker import can_fork, cores_for
 from navhrl.trainers.greedy_evaluation import GreedyEvaluation
 from navhrl.trainers.hindsight import RecentSteps, relabel_decisions
 from navhrl.trainers.learner import input_noise, learner_for
 from navhrl.trainers.no_reverse import LastMoves, allowed_after
 from navhrl.trainers.options import OptionTracker, Rewards
+from navhrl.trainers.pipelined_learning import LearnerProcess, PipelinedLearning
 from navhrl.trainers.subgoals import SubgoalRules
 from navhrl.trainers.trainer_state import TrainerCheckpoints
 
 __all__ = ["NavigationTrainer", "latest_checkpoint"]
+
+log = logging.getLogger(__name__)
 
 
 #: ``make_env(batch_size, start_mode, seed) -> env`` whose observations carry ``place_cells``,
@@ -79,7 +88,7 @@ def latest_checkpoint(folder: str | Path) -> Path | None:
     return newest_intact(folder)
 
 
-class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
+class NavigationTrainer(GreedyEvaluation, PipelinedLearning, TrainerCheckpoints):
     """Train and evaluate a navigation agent (hierarchical or flat) on place-cell states.
 
     Args:
@@ -118,6 +127,13 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
         self.cfg, self.device, self.progress = cfg, torch.device(device), progress
+        if cfg.pipelined_learning and not can_fork(self.device):
+            raise ValueError(
+                f"agent.pipelined_learning=true needs a CPU trainer on Linux (fork), got device "
+                f"{self.device} on {sys.platform}: set agent.pipelined_learning=false"
+            )
+        #: the learners in a forked process while :meth:`train` runs (``pipelined_learning``)
+        self._learner_process: LearnerProcess | None = None
         self.hierarchical = cfg.kind == "hrl"
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         self._set_rules(cfg, subgoal_edges)
@@ -157,6 +173,10 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         self.timings = {"act_env": 0.0, "learn": 0.0, "eval": 0.0, "checkpoint": 0.0}
         self._global_rng_seeded = False
         self._options = new_option_counts()  # training options since the last evaluation
+        #: the evaluations of the current :meth:`train` call
+        self._evaluations: EvaluationRunner | None = None
+        #: an evaluation a loaded checkpoint held in flight: :meth:`train` runs it first
+        self.resumed_evaluation: dict[str, Any] | None = None
         # training episodes since the last evaluation: ended, ended at the target
         self._episodes_ended = {"ended": 0, "at_target": 0}
 
@@ -270,17 +290,6 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         )  # fmt: skip
 
     @property
-    def eval_seed(self) -> int:
-        """The seed of the fixed-start evaluations' start headings."""
-        return self.cfg.seed + 10_000
-
-    @property
-    def validation_seed(self) -> int:
-        """The seed of the validation starts: neither the fixed-start evaluations'
-        (``seed + 10000``) nor the final evaluation's (``seed + 20000``)."""
-        return self.cfg.seed + 30_000
-
-    @property
     def policy(self) -> TensorDictModuleBase:
         """The agent's acting as a TensorDict module (:mod:`navhrl.agents.policies`; with an
         action repeat followed by :class:`~navhrl.agents.policies.HeldMove`): greedy under
@@ -296,15 +305,6 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         if self.hierarchical:
             nets["high"] = self.high.qnet
         return nets
-
-    def keep_best_policy(self) -> dict[str, Any]:
-        """Load the best validated policy (:attr:`best`) into the networks, to be evaluated
-        as the run's result; return its evaluation (episode, validation success and reward).
-        Without validation (``validation_episodes = 0``) the networks stay the last ones."""
-        if self.validation_env is None:
-            return {"episode": self.episodes, "success": None, "reward": None}
-        self.goal_visits = self.best.restore(self._policy_nets())
-        return self.best.summary()
 
     def _last_moves(self, batch: int) -> LastMoves | None:
         return LastMoves(batch, self.n_actions, self.device) if self.no_reverse else None
@@ -346,33 +346,6 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         """One step of every robot (:class:`AgentStep`) in the current phase."""
         return self.step_logic(env, obs, tracker, explore, self.phase, repeat, active, moves)
 
-    def _low_transitions(self, info: dict[str, torch.Tensor]) -> TensorDict:
-        n = info["action"].shape[0]
-
-        def col(x: torch.Tensor) -> torch.Tensor:
-            return x.reshape(n, 1)
-
-        if self.hierarchical:
-            now = {"place_cells": info["cells"], "subgoal": info["subgoal"]}
-            nxt = {
-                "place_cells": info["next_cells"],
-                "subgoal": info["subgoal"],
-                "reward": col(info["r_i"]),
-                "terminated": col(info["low_terminated"]),
-                "done": col(info["low_terminated"] | info["option_end"]),
-            }
-        else:
-            now = {"place_cells": info["cells"]}
-            nxt = {
-                "place_cells": info["next_cells"],
-                "reward": col(info["r_e"]),
-                "terminated": col(info["terminated"]),
-                "done": col(info["done"]),
-            }
-        return TensorDict(
-            **now, action=info["action"], next=TensorDict(**nxt, batch_size=[n]), batch_size=[n]
-        )
-
     # ------------------------------------------------------------------ training
     def _train_step(self) -> None:
         start = time.perf_counter()
@@ -382,18 +355,19 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
         if self.moves is not None:  # the episodes' ends as final (timed-out options included)
             self.moves.record(info["action"], info["done"])
         phase = self.phase
-        own = info["decisions"] if self.repeat is not None else self._low_transitions(info)
+        own = (
+            info["decisions"]
+            if self.repeat is not None
+            else low_transitions(info, self.hierarchical)
+        )
         credited = None
         if self.hindsight:  # stored after the robots' own transitions, in the same call
             relabeled = self._hindsight(info)
             own, credited = torch.cat([own, relabeled]), own.shape[0]
         if self.no_reverse:  # the moves allowed at s': all but the reverse of the last one
             own["next", "action_mask"] = allowed_after(own["action"], self.n_actions)
-        self.low.extend(own, credited=credited)
         if self.hierarchical:
             count_options(info, self._options)
-            high = info["high"].exclude("pc_node")
-            self.high.extend(high, credit=phase == 2)
         self.subgoal_rules.visit_goal(info["next_node"][info["at_target"]])
         self.env_steps += info["action"].shape[0]
         self._ep_return += info["r_e"]
@@ -411,9 +385,15 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
             if self.hierarchical and phase == 2:
                 self.high.anneal(n_done)
         mid = time.perf_counter()
-        self.low.learn()
-        if self.hierarchical and phase == 2:
-            self.high.learn()
+        parts = {"low": {"transitions": own, "extend": {"credited": credited}, "learn": True}}
+        if self.hierarchical:  # H_DQN's option transitions earn updates in phase 2 only
+            high = {"credit": phase == 2}
+            parts["high"] = {
+                "transitions": info["high"].exclude("pc_node"),
+                "extend": high,
+                "learn": phase == 2,
+            }
+        self._learn(parts)
         self.timings["act_env"] += mid - start
         self.timings["learn"] += time.perf_counter() - mid
 
@@ -425,13 +405,35 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
             return relabel_decisions(info, self.subgoal_rules, self.rewards, gamma)
         return self.recent.relabel(info, self.subgoal_rules, self.rewards)
 
+    def _evaluates_in_background(self) -> bool:
+        """``background_evaluation``, where a forked process of the trainer's torch threads
+        has a core beside the trainer (with ``pipelined_learning`` it shares the acting
+        trainer's, which waits for the learner process most of each step)."""
+        ok = self.cfg.background_evaluation and can_fork(self.device) and cores_for(2)
+        if self.cfg.background_evaluation and not ok:
+            log.info("training-time evaluations inline: no core to spare for a second process")
+        return ok
+
+    def _checkpoint_if_due(self, checkpoint_dir: str | Path | None) -> None:
+        """At every ``checkpoint_every`` episodes: the learners settled (whether or not a
+        checkpoint is written, so that the run does not depend on it) and, with a folder, the
+        checkpoint written."""
+        if self.episodes < self.next_checkpoint:
+            return
+        self._settle_learning(whole_state=checkpoint_dir is not None)
+        if checkpoint_dir is not None:
+            self.save(checkpoint_dir)
+        every = self.cfg.checkpoint_every
+        self.next_checkpoint = self.episodes - self.episodes % every + every
+
     def run_steps(self, n: int) -> None:
         """Run ``n`` iterations of the training loop (all robots step once each; acting,
         storing, learning) without evaluations or checkpoints: for benchmarks."""
         if self._obs is None:
             self._obs = self.env.reset()
-        for _ in range(int(n)):
-            self._train_step()
+        with self._learning_beside_acting():
+            for _ in range(int(n)):
+                self._train_step()
 
     def train(
         self,
@@ -456,23 +458,34 @@ class NavigationTrainer(GreedyEvaluation, TrainerCheckpoints):
             unit="ep",
             dynamic_ncols=True,
         )
+        evaluations = self._evaluations = EvaluationRunner(
+            self, self._evaluates_in_background(), on_eval, bar
+        )
         try:
-            while True:
-                if self.episodes >= self.next_eval:
-                    self._evaluate_and_record(on_eval, bar)
-                if checkpoint_dir is not None and self.episodes >= self.next_checkpoint:
-                    self.save(checkpoint_dir)
-                    every = self.cfg.checkpoint_every
-                    self.next_checkpoint = self.episodes - self.episodes % every + every
-                if self.episodes >= total:
-                    break
-                before = self.episodes
-                self._train_step()
-                bar.update(min(self.episodes, total) - min(before, total))
+            with self._learning_beside_acting():
+                if self.resumed_evaluation is not None:  # in flight when it was checkpointed
+                    evaluations.submit(self.resumed_evaluation)
+                    self.resumed_evaluation = None
+                while True:
+                    evaluations.collect()
+                    if self.episodes >= self.next_eval:
+                        self._settle_learning()
+                        evaluations.start()
+                    self._checkpoint_if_due(checkpoint_dir)  # with the evaluation in flight
+                    if self.episodes >= total:
+                        break
+                    before = self.episodes
+                    self._train_step()
+                    bar.update(min(self.episodes, total) - min(before, total))
+            evaluations.collect(wait=True)
+            evaluations.bar = None
+            if not self.history or self.history[-1]["episode"] != self.episodes:
+                evaluations.start()
+                evaluations.collect(wait=True)
         finally:
+            evaluations.close()
+            self._evaluations = None
             bar.close()
-        if not self.history or self.history[-1]["episode"] != self.episodes:
-            self._evaluate_and_record(on_eval, None)
         if checkpoint_dir is not None:
             self.save(checkpoint_dir)
         return self.history

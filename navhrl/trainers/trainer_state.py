@@ -58,6 +58,13 @@ def _state_or_none(part) -> Any:
     return None if part is None else part.state_dict()
 
 
+def _pending_evaluation(t: TrainerCheckpoints) -> dict[str, Any] | None:
+    """The evaluation in flight (its request and the row's statistics taken with it)."""
+    runner = getattr(t, "_evaluations", None)
+    pending = None if runner is None else runner.in_flight
+    return pending if pending is not None else t.resumed_evaluation
+
+
 def trainer_state(t: TrainerCheckpoints) -> dict[str, Any]:
     """The trainer's state as a tree of tensors, numbers, strings, lists and dicts."""
     obs = None if t._obs is None else t._obs.select(*OBS_KEYS).to_dict()
@@ -84,6 +91,7 @@ def trainer_state(t: TrainerCheckpoints) -> dict[str, Any]:
         "moves": _state_or_none(t.moves),
         "best": t.best.state_dict() if t.validation_env is not None else None,
         "history": t.history,
+        "pending_evaluation": _pending_evaluation(t),
         "subgoal_table": t.subgoal_table,
         "last_trajectory": t.last_trajectory,
         "train_returns": t.train_returns,
@@ -158,6 +166,7 @@ def _load_records(t: TrainerCheckpoints, state: dict[str, Any]) -> None:
     if "episodes_ended" in state:  # nor those before the training success rate
         t._episodes_ended = {k: int(v) for k, v in state["episodes_ended"].items()}
     t.history = [dict(r) for r in state["history"]]
+    t.resumed_evaluation = state.get("pending_evaluation")  # None before background evaluations
     t.subgoal_table = [dict(r) for r in state["subgoal_table"]]
     t.last_trajectory = {k: list(v) for k, v in state["last_trajectory"].items()}
     t.train_returns = list(state["train_returns"])
@@ -182,6 +191,7 @@ class TrainerCheckpoints:
         checkpoints beyond ``keep`` are removed (:func:`navhrl.checkpoints.write_checkpoint`)."""
         from navhrl.checkpoints import STATE, write_checkpoint
 
+        self.check_learners()
         start = time.perf_counter()
 
         def write(path: Path) -> None:
@@ -200,6 +210,7 @@ class TrainerCheckpoints:
 
         path = verify_checkpoint(path)
         self.load_state_dict(load_tree(path / STATE))
+        self._learners_lost = False
         self.low.load_buffer(path / "buffer_low.safetensors")
         if self.hierarchical:
             self.high.load_buffer(path / "buffer_high.safetensors")
