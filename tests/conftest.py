@@ -40,3 +40,13 @@ def flat_room() -> PanoramaRenderer:
 @pytest.fixture
 def flat_boxes() -> PanoramaRenderer:
     return flatten_textures(PanoramaRenderer(World("two_boxes")))
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One torch thread per process, for tests that fork: the trainer and its forked processes
+    share the cores."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

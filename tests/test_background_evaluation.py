@@ -16,16 +16,10 @@ from tests.nav_worlds import (
     same,
 )
 
-pytestmark = pytest.mark.skipif(not can_fork(torch.device("cpu")), reason="needs fork (Linux)")
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread per process: the trainer and its forked processes share the cores."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = [
+    pytest.mark.skipif(not can_fork(torch.device("cpu")), reason="needs fork (Linux)"),
+    pytest.mark.usefixtures("one_torch_thread"),
+]
 
 
 def _trainer(kind: str, background: bool):
