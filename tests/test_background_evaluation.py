@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing
+import os
 
 import pytest
 import torch
@@ -176,3 +177,21 @@ def test_training_interrupted_with_an_evaluation_in_flight_keeps_it(monkeypatch)
     assert trainer.resumed_evaluation is not None
     assert trainer.state_dict()["pending_evaluation"] is trainer.resumed_evaluation
     assert multiprocessing.active_children() == []
+
+
+def test_the_evaluation_process_runs_at_a_lower_priority() -> None:
+    """The forked evaluator's niceness is the trainer's plus ``EVALUATION_NICE``; a worker's
+    niceness outside 0..19 is refused before it forks."""
+    from navhrl.trainers.background_evaluation import EVALUATION_NICE
+    from navhrl.trainers.forked_worker import ForkedWorker
+
+    trainer = _trainer("ddqn", True)
+    trainer._evaluation_result = lambda request: {"niceness": os.nice(0)}  # the copy's
+    runner = EvaluationRunner(trainer, True, None)
+    try:
+        runner._worker.send({"any": 1})
+        assert runner._worker.receive() == {"niceness": min(19, os.nice(0) + EVALUATION_NICE)}
+    finally:
+        runner.close()
+    with pytest.raises(ValueError, match="nice must be in 0..19, got 20"):
+        ForkedWorker(lambda message: message, "a worker", nice=20)

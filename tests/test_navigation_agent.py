@@ -130,6 +130,36 @@ def test_training_loss_equals_torchrl_dqn_loss_with_its_gradients(loss_function,
         assert torch.allclose(a, b, atol=1e-7, rtol=1e-5)
 
 
+def test_update_is_adams_step_on_the_clipped_gradient() -> None:
+    """Three updates move the online parameters as Adam's textbook rule does (Kingma & Ba
+    2015, bias-corrected moments) on the loss's gradient clipped to ``max_grad_norm``."""
+    torch.manual_seed(0)
+    lr, clip = 1e-2, 0.05
+    learner = DoubleDQN(
+        H_DQN(3, 4, hidden=(8,)), ["place_cells"], 4, lr=lr, gamma=GAMMA, buffer_size=64,
+        batch_size=4, max_grad_norm=clip, target_update=100,
+    )  # fmt: skip
+    params = [p.detach().clone() for p in learner.online_params]
+    m = [torch.zeros_like(p) for p in params]
+    v = [torch.zeros_like(p) for p in params]
+    for t in range(1, 4):
+        td = _batch(6)
+        learner.optim.zero_grad(set_to_none=True)
+        learner.td_loss(td).backward()
+        grads = [p.grad.clone() for p in learner.online_params]
+        norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
+        assert norm > clip  # the clip acts
+        grads = [g * clip / (norm + 1e-6) for g in grads]
+        learner.update(td)
+        for i, g in enumerate(grads):
+            m[i] = 0.9 * m[i] + 0.1 * g
+            v[i] = 0.999 * v[i] + 0.001 * g * g
+            step = lr * (m[i] / (1 - 0.9**t)) / ((v[i] / (1 - 0.999**t)).sqrt() + 1e-8)
+            params[i] = params[i] - step
+        for expected, p in zip(params, learner.online_params, strict=True):
+            assert torch.allclose(p, expected, atol=1e-6, rtol=1e-5)
+
+
 def test_learn_spends_the_credit_in_whole_batches() -> None:
     torch.manual_seed(0)
     learner = DoubleDQN(

@@ -111,7 +111,7 @@ def test_a_failing_learner_process_is_raised_with_its_traceback() -> None:
     """The child's error comes back with its traceback; the process has ended, and the
     trainer, whose learners are now behind, refuses to save or train on."""
     trainer = _trainer("ddqn", True)
-    trainer.low.learn = lambda: (_ for _ in ()).throw(ValueError("a broken learner"))
+    trainer.low.learn_from = lambda *a: (_ for _ in ()).throw(ValueError("a broken learner"))
     with pytest.raises(RuntimeError, match="a broken learner"):
         trainer.train()
     assert multiprocessing.active_children() == []

@@ -253,9 +253,8 @@ class AgentConfig:
     #: on a CPU under Linux where a second process of `threads` threads has cores of its own,
     #: else inline; :mod:`navhrl.trainers.background_evaluation`)
     background_evaluation: bool = True
-    #: store and learn each step's transitions in a forked process while the next step acts
-    #: (two cores; the policy acts one step staler; CPU under Linux;
-    #: :mod:`navhrl.trainers.pipelined_learning`)
+    #: run each step's updates in a forked process while the next step acts (two cores; the
+    #: policy acts one step staler; CPU under Linux; :mod:`navhrl.trainers.pipelined_learning`)
     pipelined_learning: bool = False
     #: continue from the agent's checkpoints if there are any
     resume: bool = True

@@ -8,7 +8,9 @@ state while the trainer goes on training: its figures are the ones the trainer w
 computed itself at that episode (tested equal, at one torch thread per process), and the
 learning curve, the kept policy and every run resumed from a checkpoint are those of the inline
 evaluations. On a 2-core machine the evaluations (about a fifth of a paper-scale run) then cost
-the training loop almost nothing.
+the training loop almost nothing. The evaluation process runs at a lower scheduling priority
+(:data:`EVALUATION_NICE`): where the trainer uses both cores (``agent.pipelined_learning``) it
+evaluates in the time that the trainer's processes wait for each other.
 
 At most one evaluation is in flight: the next one waits for it. A checkpoint written while one
 is in flight holds its request instead of its row (the checkpoint differs, the run resumed from
@@ -29,6 +31,9 @@ __all__ = ["EvaluationRunner"]
 
 log = logging.getLogger(__name__)
 
+#: niceness added to the evaluation process (its figures do not depend on when it runs)
+EVALUATION_NICE = 10
+
 #: ``on_eval(row)``: called with each learning-curve row once it is recorded
 OnEval = Callable[[dict[str, Any]], None]
 
@@ -46,7 +51,7 @@ class EvaluationRunner:
         self._worker = None
         if self.background:
             evaluate = lambda request: trainer._evaluation_result(request)  # noqa: E731
-            self._worker = ForkedWorker(evaluate, "the evaluation process")
+            self._worker = ForkedWorker(evaluate, "the evaluation process", nice=EVALUATION_NICE)
 
     def start(self) -> None:
         """Evaluate the trainer's current policy (:meth:`submit`)."""

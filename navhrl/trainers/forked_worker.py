@@ -6,7 +6,8 @@ order, one in flight at a time. Messages travel as pickles of numpy arrays (tens
 converted on both sides: ~15x faster than pickling tensors). A failure in the child comes back
 as a :class:`RuntimeError` with its traceback; a child that dies or hangs is named, not waited
 for forever. The child ignores Ctrl-C (the trainer handles it and stops the child) and ends
-when the trainer's process is gone.
+when the trainer's process is gone. A worker may run at a lower scheduling priority (``nice``),
+so that it takes the core time that the trainer leaves idle rather than the trainer's.
 """
 
 from __future__ import annotations
@@ -74,10 +75,12 @@ def _send(conn, obj: Any) -> None:
     conn.send_bytes(pickle.dumps(_numpy(obj), protocol=5))
 
 
-def _serve(handle, setup, conn, parent_end, parent: int, threads: int) -> None:
+def _serve(handle, setup, conn, parent_end, parent: int, threads: int, nice: int) -> None:
     """The child: answer each message until ``None`` comes or the parent is gone."""
     parent_end.close()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if nice:
+        os.nice(nice)
     torch.set_num_threads(threads)
     if setup is not None:
         setup()
@@ -103,16 +106,24 @@ def _serve(handle, setup, conn, parent_end, parent: int, threads: int) -> None:
 
 class ForkedWorker:
     """A forked child running ``handle`` on the messages :meth:`send` gives it (``name``: what
-    it is, for errors; ``setup``: run in the child first); :meth:`receive` waits for the reply
-    to the one in flight."""
+    it is, for errors; ``setup``: run in the child first; ``nice``: added to the child's
+    niceness, lowering its scheduling priority, 0-19); :meth:`receive` waits for the reply to
+    the one in flight."""
 
     def __init__(
-        self, handle: Callable[[Any], Any], name: str, setup: Callable[[], None] | None = None
+        self,
+        handle: Callable[[Any], Any],
+        name: str,
+        setup: Callable[[], None] | None = None,
+        nice: int = 0,
     ) -> None:
+        if not 0 <= int(nice) <= 19:
+            raise ValueError(f"nice must be in 0..19, got {nice}")
         self.name = name
         ctx = multiprocessing.get_context("fork")
         self._conn, child = ctx.Pipe()
-        args = (handle, setup, child, self._conn, os.getpid(), torch.get_num_threads())
+        threads = torch.get_num_threads()
+        args = (handle, setup, child, self._conn, os.getpid(), threads, int(nice))
         self._process = ctx.Process(target=_serve, args=args, daemon=True)
         self._process.start()
         child.close()

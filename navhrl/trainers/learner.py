@@ -244,10 +244,11 @@ class DoubleDQN(ReplayMemory):
 
     def update(self, batch: TensorDictBase) -> float:
         """One optimiser step on ``batch``; returns the loss."""
-        return self._step(self.td_loss(batch))
+        return float(self._step(self.td_loss(batch)))
 
-    def _step(self, loss: torch.Tensor) -> float:
-        """Backward, clip, Adam step and the target's update counter; returns the loss."""
+    def _step(self, loss: torch.Tensor) -> torch.Tensor:
+        """Backward, clip, Adam step and the target's update counter; returns the loss
+        (detached)."""
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         if self.max_grad_norm is not None:
@@ -255,29 +256,42 @@ class DoubleDQN(ReplayMemory):
         self.optim.step()
         self.target.step()
         self.updates += 1
-        return float(loss.detach())
+        return loss.detach()
 
     def learn(self) -> int:
-        """Spend the whole update credit: one mini-batch update per unit, all mini-batches
-        drawn in one call (uniformly with replacement, as one call per batch would). Returns
-        the count.
+        """Spend the whole update credit: one mini-batch update per unit (:meth:`draw`, then
+        :meth:`learn_from`). Returns the count."""
+        drawn = self.draw()
+        if drawn is None:
+            return 0
+        self.learn_from(*drawn)
+        return drawn[1]
+
+    def draw(self) -> tuple[TensorDictBase, int] | None:
+        """The mini-batches the update credit buys, all drawn in one call (uniformly with
+        replacement, as one call per batch would), with :attr:`input_noise`: ``(samples,
+        due)``, ``due`` batches of ``batch_size`` rows; the credit is spent. ``None`` if it
+        buys no update."""
+        due = int(self.credit)
+        if due < 1:
+            return None
+        samples = self._with_noise(self.buffer.sample(due * self.batch_size))
+        self.credit -= due
+        return samples, due
+
+    def learn_from(self, samples: TensorDictBase, due: int) -> None:
+        """``due`` updates on :meth:`draw`'s mini-batches, in order.
 
         With :attr:`replayed_features` (a :class:`~navhrl.modules.qnets.QNet`) the sample's
         input features are computed once and the target network's Q-values once per run of
         updates between two target copies; each update then costs the MLP's passes alone (the
         same updates to the bit as :meth:`update` on each mini-batch, tested)."""
-        due = int(self.credit)
-        if due < 1:
-            return 0
-        samples = self._with_noise(self.buffer.sample(due * self.batch_size))
         if self.replayed_features:
             self._learn_replayed(samples, due)
-        else:
-            for i in range(due):
-                batch = samples[i * self.batch_size : (i + 1) * self.batch_size]
-                self.last_loss = self.update(batch)
-        self.credit -= due
-        return due
+            return
+        for i in range(due):
+            batch = samples[i * self.batch_size : (i + 1) * self.batch_size]
+            self.last_loss = self.update(batch)
 
     def _learn_replayed(self, samples: TensorDictBase, due: int) -> None:
         """``due`` updates on the mini-batches of ``samples``, in order, through
@@ -287,7 +301,7 @@ class DoubleDQN(ReplayMemory):
             self.qnet.features, samples, self.in_keys, self.gamma, self.action_mask_key
         )
         following = [samples.get(("next", key)) for key in self.in_keys]
-        done = 0
+        done, loss = 0, None
         while done < due:
             # HardUpdate copies on the step that finds its counter at period - 1
             run = min(due - done, self.target_period - self.target.counter)
@@ -297,10 +311,9 @@ class DoubleDQN(ReplayMemory):
             for i in range(run):
                 batch = replayed.rows((done + i) * size, (done + i + 1) * size)
                 values = target_values[i * size : (i + 1) * size]
-                self.last_loss = self._step(
-                    replayed_loss(self.qnet.net, batch, values, self.distance)
-                )
+                loss = self._step(replayed_loss(self.qnet.net, batch, values, self.distance))
             done += run
+        self.last_loss = float(loss)
 
     def _with_noise(self, batch: TensorDictBase) -> TensorDictBase:
         """``batch`` with :attr:`input_noise` added to its observations at ``s`` and ``s'``."""

@@ -36,18 +36,6 @@ class ReplayMemory:
             storage=LazyTensorStorage(capacity, device=self.device), generator=generator
         )
 
-    def own_buffer(self) -> None:
-        """Give this learner a copy of its replay memory that no other process shares: a
-        TorchRL storage keeps its length in shared memory, so after a fork (a learner process)
-        either process's writes would change the other's memory's length."""
-        tree = self.buffer_tree()
-        if tree is not None:
-            self.restore_buffer_tree(tree, "the replay memory", fresh=True)
-            return
-        generator = torch.Generator(device=self.device)
-        generator.set_state(self.buffer.state_dict()["_rng"][0])
-        self.buffer = self._new_buffer(int(self.buffer.storage.max_size), generator)
-
     def buffer_tree(self) -> dict[str, Any] | None:
         """The replay memory, its write cursor and its sampling generator as a tree of tensors
         and JSON values (``None``: an empty memory)."""
@@ -89,11 +77,9 @@ class ReplayMemory:
             return
         self.restore_buffer_tree(tree, path)
 
-    def restore_buffer_tree(
-        self, tree: dict[str, Any], source: str | Path = "a tree", fresh: bool = False
-    ) -> None:
+    def restore_buffer_tree(self, tree: dict[str, Any], source: str | Path = "a tree") -> None:
         """Replace the replay memory's content by :meth:`buffer_tree`'s (``source``: where it
-        came from, for errors; ``fresh``: in a new replay buffer, see :meth:`own_buffer`)."""
+        came from, for errors)."""
         capacity = int(self.buffer.storage.max_size)
         if tree.get("format") != _REPLAY_FORMAT or int(tree["capacity"]) != capacity:
             raise ValueError(
@@ -103,9 +89,7 @@ class ReplayMemory:
             )
         rng = torch.Generator(device=tree.get("rng_device") or self.device)
         rng.set_state(tree["rng"])
-        if fresh:
-            self.buffer = self._new_buffer(capacity, rng)
-        elif len(self.buffer):
+        if len(self.buffer):
             self.buffer.empty()
         data = TensorDict(tree["data"], batch_size=[int(tree["rows"])]).to(self.device)
         self.buffer.storage.set(torch.arange(data.shape[0]), data)
