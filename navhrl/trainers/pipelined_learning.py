@@ -41,7 +41,8 @@ def _learn_step(learners: dict[str, DoubleDQN], message: Any) -> dict[str, Any]:
     (``"state"``), or the updates on a step's drawn mini-batches (per level ``samples`` as a
     tree, ``due``) with the new weights."""
     if message == "state":
-        return {k: {key: x.state_dict()[key] for key in _LEARNED} for k, x in learners.items()}
+        states = {k: x.state_dict() for k, x in learners.items()}
+        return {k: {key: state[key] for key in _LEARNED} for k, state in states.items()}
     for name, drawn in message.items():
         tree = drawn["samples"]
         samples = TensorDict(tree["data"], batch_size=[int(tree["n"])])
