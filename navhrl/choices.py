@@ -16,6 +16,7 @@ __all__ = [
     "GWRActivity",
     "HdFrames",
     "HdPairs",
+    "InputCode",
     "LossFunction",
     "MapNormalise",
     "NodeChangePer",
@@ -96,6 +97,14 @@ class LossFunction(StrEnum):
     l2 = "l2"
     smooth_l1 = "smooth_l1"
     l1 = "l1"
+
+
+class InputCode(StrEnum):
+    """What the Q-networks read of the place cells: the cells (standardised), or a local code of
+    them (Gaussian bumps around k-means prototypes of the exploration frames' cells)."""
+
+    cells = "cells"
+    local = "local"
 
 
 class Encoding(StrEnum):

@@ -105,6 +105,7 @@ def build_trainer(
     node_cells: torch.Tensor | None = None,
     cell_stats=None,
     subgoal_edges: torch.Tensor | None = None,
+    local_code=None,
     **rules,
 ) -> NavigationTrainer:
     """A :class:`NavigationTrainer` on ``cfg`` with the given ``rules`` (agent config fields)
@@ -112,7 +113,14 @@ def build_trainer(
     rules.setdefault("neighbour_subgoals", subgoal_edges is not None or cfg.neighbour_subgoals)
     cfg = dataclasses.replace(cfg, **rules)
     return NavigationTrainer(
-        cfg, make_env, n_cells, n_nodes, node_cells, cell_stats, subgoal_edges=subgoal_edges
+        cfg,
+        make_env,
+        n_cells,
+        n_nodes,
+        node_cells,
+        cell_stats,
+        subgoal_edges=subgoal_edges,
+        local_code=local_code,
     )
 
 
@@ -168,10 +176,11 @@ def checkpoints_in_order(folder) -> list:
     return sorted(folder.glob("ep-*"), key=lambda p: int(p.name.split("-")[1]))
 
 
-def corridor_recipe_trainer(kind: str, cfg: AgentConfig | None = None, **settings):
+def corridor_recipe_trainer(kind: str, cfg: AgentConfig | None = None, local_code=None, **settings):
     """A trainer of the default recipe's rules (HRL: the learned target node, hindsight, action
     repeat, neighbour subgoals on a chain of 4 nodes) on the corridor, 30 episodes, validated,
-    evaluated and checkpointed every 5 episodes; ``settings``: further agent settings."""
+    evaluated and checkpointed every 5 episodes; ``settings``: further agent settings;
+    ``local_code``: the networks' input layer with ``input_code="local"``."""
     world = World(CORRIDOR)
     cache = coordinate_cache(world, 0.5, bands=4)
     base = cfg or small_agent(
@@ -183,5 +192,11 @@ def corridor_recipe_trainer(kind: str, cfg: AgentConfig | None = None, **setting
     make_env = env_factory(cache, 4, world, step_size=0.5, target_radius=0.6, max_steps=80)
     edges = torch.tensor([[0, 1], [1, 2], [2, 3]]) if kind == "hrl" else None
     return build_trainer(
-        cfg, make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], subgoal_edges=edges
+        cfg,
+        make_env,
+        cache.n_cells,
+        4,
+        cache.cells[::6, 4, 0],
+        subgoal_edges=edges,
+        local_code=local_code,
     )

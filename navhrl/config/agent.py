@@ -5,7 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from navhrl.choices import AgentKind, Encoding, LossFunction, NodeChangePer, RepeatUnit
+from navhrl.choices import (
+    AgentKind,
+    Encoding,
+    InputCode,
+    LossFunction,
+    NodeChangePer,
+    RepeatUnit,
+)
 
 __all__ = ["AgentConfig", "AgentRewardsConfig", "LevelConfig"]
 
@@ -151,7 +158,15 @@ class AgentConfig:
     loss_function: LossFunction = LossFunction.smooth_l1
     #: gradient-norm clip (same reason)
     max_grad_norm: Any = 10.0
-    #: standardise place cells by their exploration mean/std (not in paper)
+    #: what the Q-networks read: cells (the place cells, standardised as below) or local (Gaussian
+    #: bumps around `local_code_centres` k-means prototypes of the exploration frames' cells,
+    #: navhrl/modules/local_code.py; not in the paper; no pose)
+    input_code: InputCode = InputCode.cells
+    #: local code: number of prototypes
+    local_code_centres: int = 64
+    #: local code: the bumps' width, in median distances between neighbouring prototypes
+    local_code_width: float = 1.0
+    #: standardise place cells by their exploration mean/std (not in paper; input_code=cells)
     normalize_inputs: bool = True
     #: ... and clip them to +-5 std (ICA tails; null: no clip)
     input_clip: Any = 5.0

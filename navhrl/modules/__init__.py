@@ -1,10 +1,11 @@
-"""Reusable numerical modules: SFA, ICA, GWR, pixel PCA, ideal place cells (usable outside the
-pipeline)."""
+"""Reusable numerical modules: SFA, ICA, GWR, pixel PCA, ideal place cells, the place cells' local
+code (usable outside the pipeline)."""
 
 from navhrl.modules.gwr import GWR
 from navhrl.modules.hierarchical_sfa import RATLAB_LAYERS, HierarchicalSFA, LayerSpec
 from navhrl.modules.ica import ICA, amari_index
 from navhrl.modules.ideal_place_cells import IdealPlaceCells
+from navhrl.modules.local_code import LocalCode
 from navhrl.modules.pixel_pca import PixelPCA
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.modules.quadratic import QuadraticExpansion
@@ -19,6 +20,7 @@ __all__ = [
     "Standardize",
     "ICA",
     "IdealPlaceCells",
+    "LocalCode",
     "PixelPCA",
     "RATLAB_LAYERS",
     "SFA",

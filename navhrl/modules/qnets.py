@@ -18,6 +18,10 @@ the exploration data). The cells' scale is arbitrary (ICA outputs, standard devi
 0.04-0.2 across the arena), and an MLP learns faster from unit-scale inputs; the paper does not
 say how it fed them.
 
+With ``code`` (e.g. :class:`navhrl.modules.local_code.LocalCode`, ``agent.input_code=local``) a
+network reads that module's output instead of the standardised cells: the module replaces
+:class:`Standardize` as the input layer ``norm`` (its ``out_dim`` sets the MLP's input size).
+
 Every network is a :class:`QNet`: :meth:`QNet.features` (the standardised, concatenated input)
 then :attr:`QNet.net` (the MLP). A learner computes the features of a whole replayed sample once
 and runs only the MLP per mini-batch (:meth:`navhrl.trainers.learner.DoubleDQN.learn`).
@@ -83,15 +87,27 @@ def _check_dim(x: Tensor, dim: int, name: str) -> None:
 
 
 class QNet(nn.Module):
-    """``net(features(*inputs))``: Q-values from standardised place cells (``norm``), plus
-    whatever :meth:`features` concatenates to them."""
+    """``net(features(*inputs))``: Q-values from the place cells through the input layer
+    ``norm`` (:class:`Standardize`, or a given ``code``), plus whatever :meth:`features`
+    concatenates to them."""
 
     n_cells: int
-    norm: Standardize
+    norm: nn.Module
     net: nn.Sequential
 
+    def _set_input_layer(self, n_cells: int, code: nn.Module | None) -> int:
+        """``norm`` = ``code`` or a :class:`Standardize`; returns its output size."""
+        self.n_cells = int(n_cells)
+        if code is None:
+            self.norm = Standardize(self.n_cells)
+            return self.n_cells
+        if getattr(code, "n_cells", self.n_cells) != self.n_cells:
+            raise ValueError(f"code reads {code.n_cells} place cells, the network {self.n_cells}")
+        self.norm = code
+        return int(code.out_dim)
+
     def features(self, cells: Tensor) -> Tensor:
-        """The MLP's input: the standardised place cells ``[..., n_cells]``."""
+        """The MLP's input: the place cells ``[..., n_cells]`` through ``norm``."""
         _check_dim(cells, self.n_cells, "place_cells")
         return self.norm(cells)
 
@@ -102,11 +118,17 @@ class QNet(nn.Module):
 class H_DQN(QNet):  # noqa: N801 (the paper's name)
     """``Q_H(s, g)``: place cells ``[..., n_cells]`` -> subgoal Q-values ``[..., n_subgoals]``."""
 
-    def __init__(self, n_cells: int = 30, n_subgoals: int = 14, hidden: Sequence[int] = (64, 64)):
+    def __init__(
+        self,
+        n_cells: int = 30,
+        n_subgoals: int = 14,
+        hidden: Sequence[int] = (64, 64),
+        code: nn.Module | None = None,
+    ):
         super().__init__()
-        self.n_cells, self.n_subgoals = int(n_cells), int(n_subgoals)
-        self.norm = Standardize(self.n_cells)
-        self.net = mlp(self.n_cells, self.n_subgoals, hidden)
+        n_in = self._set_input_layer(n_cells, code)
+        self.n_subgoals = int(n_subgoals)
+        self.net = mlp(n_in, self.n_subgoals, hidden)
 
 
 class L_DQN(QNet):  # noqa: N801 (the paper's name)
@@ -119,18 +141,15 @@ class L_DQN(QNet):  # noqa: N801 (the paper's name)
         n_subgoals: int = 14,
         n_actions: int = 8,
         hidden: Sequence[int] = (128, 128),
+        code: nn.Module | None = None,
     ):
         super().__init__()
-        self.n_cells, self.n_subgoals, self.n_actions = (
-            int(n_cells),
-            int(n_subgoals),
-            int(n_actions),
-        )
-        self.norm = Standardize(self.n_cells)
-        self.net = mlp(self.n_cells + self.n_subgoals, self.n_actions, hidden)
+        n_in = self._set_input_layer(n_cells, code)
+        self.n_subgoals, self.n_actions = int(n_subgoals), int(n_actions)
+        self.net = mlp(n_in + self.n_subgoals, self.n_actions, hidden)
 
     def features(self, cells: Tensor, subgoal: Tensor) -> Tensor:  # type: ignore[override]
-        """The standardised cells and the one-hot subgoal, concatenated."""
+        """The cells through ``norm`` and the one-hot subgoal, concatenated."""
         _check_dim(cells, self.n_cells, "place_cells")
         _check_dim(subgoal, self.n_subgoals, "subgoal (one-hot)")
         return torch.cat([self.norm(cells), subgoal.to(cells.dtype)], -1)
@@ -139,8 +158,14 @@ class L_DQN(QNet):  # noqa: N801 (the paper's name)
 class FlatDQN(QNet):
     """The D-DQN baseline: place cells ``[..., n_cells]`` -> Q-values ``[..., n_actions]``."""
 
-    def __init__(self, n_cells: int = 30, n_actions: int = 8, hidden: Sequence[int] = (128, 128)):
+    def __init__(
+        self,
+        n_cells: int = 30,
+        n_actions: int = 8,
+        hidden: Sequence[int] = (128, 128),
+        code: nn.Module | None = None,
+    ):
         super().__init__()
-        self.n_cells, self.n_actions = int(n_cells), int(n_actions)
-        self.norm = Standardize(self.n_cells)
-        self.net = mlp(self.n_cells, self.n_actions, hidden)
+        n_in = self._set_input_layer(n_cells, code)
+        self.n_actions = int(n_actions)
+        self.net = mlp(n_in, self.n_actions, hidden)

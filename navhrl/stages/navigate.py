@@ -34,6 +34,7 @@ from navhrl.config import AgentConfig
 from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
+from navhrl.modules.local_code import LocalCode
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.cells_analysis import reads_pose
 from navhrl.stages.common import HD_ONLY, cache_key, load_or_rebuild, make_renderer
@@ -172,11 +173,22 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
         "n_nodes": int(gwr.n_nodes),
         "node_cells": node_mean_cells(cells, nodes, gwr.n_nodes),
         "cell_stats": (cells.mean(0), cells.std(0)),
+        "local_code": local_code(cfg.agent, cells),
         "world": world,
         "centroid": regions["centroid"],
         "edges": gwr.edges,
         "cache": cache,
     }
+
+
+def local_code(agent: DictConfig, cells: torch.Tensor) -> LocalCode | None:
+    """The networks' local code of the exploration frames' place ``cells`` (seeded by the
+    agent's seed), or ``None`` unless ``agent.input_code=local``."""
+    if agent.input_code != "local":
+        return None
+    return LocalCode.fit(
+        cells, int(agent.local_code_centres), float(agent.local_code_width), int(agent.seed)
+    )
 
 
 def env_factory(
@@ -240,7 +252,8 @@ def make_trainer(
 ) -> NavigationTrainer:
     """The stage's :class:`NavigationTrainer` for ``agent`` on ``setup`` (from
     :func:`navigation_setup`: ``make_env``, ``n_cells``, ``n_nodes``, ``node_cells``,
-    ``cell_stats``, ``edges``), with every ``agent.*`` rule the config sets."""
+    ``cell_stats``, ``edges``, and ``local_code`` for ``agent.input_code=local``), with every
+    ``agent.*`` rule the config sets."""
     return NavigationTrainer(
         agent,
         setup["make_env"],
@@ -251,6 +264,7 @@ def make_trainer(
         device,
         progress,
         subgoal_edges=setup["edges"],
+        local_code=setup.get("local_code"),
     )
 
 

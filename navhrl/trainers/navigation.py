@@ -38,6 +38,7 @@ generators. Where a core is free the evaluations run in a forked process beside 
 
 from __future__ import annotations
 
+import copy
 import logging
 import sys
 import time
@@ -53,6 +54,7 @@ from tqdm.auto import tqdm
 
 from navhrl.config import AgentConfig
 from navhrl.envs.motion import COMPASS_NAMES
+from navhrl.modules.local_code import LocalCode
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN
 from navhrl.trainers.action_repeat import ActionRepeat
 from navhrl.trainers.agent_step import AgentStep, low_transitions
@@ -107,6 +109,9 @@ class NavigationTrainer(GreedyEvaluation, PipelinedLearning, TrainerCheckpoints)
         device: device of the networks and replay memories.
         progress: show a tqdm progress bar.
         subgoal_edges: ``[E, 2]`` edges of the PC-GWR (with ``cfg.neighbour_subgoals``).
+        local_code: the networks' input layer with ``cfg.input_code == "local"``
+            (:meth:`navhrl.modules.local_code.LocalCode.fit` on the exploration frames' cells);
+            each network gets its own copy.
 
     The agent's rules (``mask_current_node``, ``hindsight``, ``action_repeat``, ...) are
     ``cfg``'s fields, documented once, in :class:`navhrl.config.AgentConfig`.
@@ -123,6 +128,7 @@ class NavigationTrainer(GreedyEvaluation, PipelinedLearning, TrainerCheckpoints)
         device: torch.device | str = "cpu",
         progress: bool = False,
         subgoal_edges: torch.Tensor | None = None,
+        local_code: LocalCode | None = None,
     ) -> None:
         if cfg.kind not in ("hrl", "ddqn"):
             raise ValueError(f"agent.kind must be 'hrl' or 'ddqn', got {cfg.kind!r}")
@@ -138,7 +144,7 @@ class NavigationTrainer(GreedyEvaluation, PipelinedLearning, TrainerCheckpoints)
         self.n_cells, self.n_nodes, self.n_actions = int(n_cells), int(n_nodes), len(COMPASS_NAMES)
         self._set_rules(cfg, subgoal_edges)
         self._set_repeats(int(cfg.action_repeat), cfg.discount_unit, cfg.option_unit)
-        self._build_learners(cfg, cell_stats)
+        self._build_learners(cfg, cell_stats, local_code)
         self.step_logic = AgentStep(
             self.low, self.high, self.subgoal_rules, self.rewards, self.n_nodes,
             cfg.option_steps, cfg.phase1_option_steps, self.mask_current_node,
@@ -217,17 +223,33 @@ class NavigationTrainer(GreedyEvaluation, PipelinedLearning, TrainerCheckpoints)
         )
 
     def _build_learners(
-        self, cfg: AgentConfig, cell_stats: tuple[torch.Tensor, torch.Tensor] | None
+        self,
+        cfg: AgentConfig,
+        cell_stats: tuple[torch.Tensor, torch.Tensor] | None,
+        local_code: LocalCode | None,
     ) -> None:
-        """The Q-networks (seeded by ``cfg.seed``, inputs standardised by ``cell_stats``) and
-        their Double-DQN learners."""
+        """The Q-networks (seeded by ``cfg.seed``; inputs standardised by ``cell_stats``, or
+        through ``local_code``) and their Double-DQN learners."""
+        if cfg.input_code not in ("cells", "local"):
+            raise ValueError(f"agent.input_code must be 'cells' or 'local', got {cfg.input_code}")
+        use_code = cfg.input_code == "local"
+        if use_code and local_code is None:
+            raise ValueError(
+                "agent.input_code=local needs the local code of the exploration frames' cells "
+                "(local_code=LocalCode.fit(...))"
+            )
+
+        def code() -> LocalCode | None:
+            return copy.deepcopy(local_code) if use_code else None
+
         torch.manual_seed(cfg.seed)  # network initialisation
         if self.hierarchical:
-            high_net = H_DQN(self.n_cells, self.n_nodes, cfg.high.hidden)
-            low_net = L_DQN(self.n_cells, self.n_nodes, self.n_actions, cfg.low.hidden)
+            high_net = H_DQN(self.n_cells, self.n_nodes, cfg.high.hidden, code())
+            low_net = L_DQN(self.n_cells, self.n_nodes, self.n_actions, cfg.low.hidden, code())
         else:
-            high_net, low_net = None, FlatDQN(self.n_cells, self.n_actions, cfg.low.hidden)
-        if cfg.normalize_inputs and cell_stats is not None:
+            high_net = None
+            low_net = FlatDQN(self.n_cells, self.n_actions, cfg.low.hidden, code())
+        if cfg.normalize_inputs and cell_stats is not None and not use_code:
             for net in (high_net, low_net):
                 if net is not None:
                     net.norm.set(*cell_stats, clip=cfg.input_clip)
