@@ -12,6 +12,7 @@ from tensordict import TensorDict
 from torchrl.envs.transforms import Transform
 
 from navhrl.envs import World
+from navhrl.modules.local_code import LocalCode
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.stages.navigate import make_trainer
 from navhrl.trainers.agent_step import low_transitions
@@ -978,13 +979,16 @@ class _ScrambledPose(Transform):
         return self._call(tensordict_reset)
 
 
-def test_nothing_pose_derived_reaches_the_agent(corridor) -> None:
+@pytest.mark.parametrize("input_code", ["cells", "local"])
+def test_nothing_pose_derived_reaches_the_agent(corridor, input_code) -> None:
     """The default recipe (learned target node, hindsight, action repeat, neighbour subgoals)
     trained with the env's ``pose`` and ``at_target`` replaced by noise learns exactly the same:
     the same evaluations, losses, memories and learned target node. Only the recorded
-    trajectory (Figure 10's poses) differs."""
+    trajectory (Figure 10's poses) differs. With ``input_code=local`` the networks' local code
+    is fitted on the cache's cells (what the robot would see), not on poses."""
     world, cache = corridor
     chain = torch.tensor([[0, 1], [1, 2], [2, 3]])
+    code = LocalCode.fit(cache.cells[cache.free].reshape(-1, cache.n_cells), 8)
 
     def run(scramble: bool) -> NavigationTrainer:
         make = env_factory(cache, 4, world, step_size=0.5, target_radius=0.6, max_steps=80)
@@ -998,6 +1002,7 @@ def test_nothing_pose_derived_reaches_the_agent(corridor) -> None:
         agent = small_agent(
             "hrl", episodes=30, envs=4, eval_every=10, eval_episodes=3, **RECIPE_RULES
         )
+        agent.input_code = input_code
         setup = {
             "make_env": make_env,
             "n_cells": cache.n_cells,
@@ -1005,6 +1010,7 @@ def test_nothing_pose_derived_reaches_the_agent(corridor) -> None:
             "node_cells": cache.cells[::6, 4, 0],
             "cell_stats": None,
             "edges": chain,
+            "local_code": code,
         }
         trainer = make_trainer(agent, setup)
         trainer.train()
@@ -1012,6 +1018,7 @@ def test_nothing_pose_derived_reaches_the_agent(corridor) -> None:
 
     plain, scrambled = run(False), run(True)
     assert plain.target_subgoal and plain.action_repeat == 8 and plain.hindsight == 1
+    assert isinstance(plain.low.qnet.norm, LocalCode) == (input_code == "local")
     assert int(plain.goal_visits.sum()) > 0, "no training episode reached the target"
     assert torch.equal(plain.goal_visits, scrambled.goal_visits)
     assert len(plain.history) == len(scrambled.history) >= 3
