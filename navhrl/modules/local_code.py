@@ -23,6 +23,8 @@ from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 from torch import Tensor, nn
 
+from navhrl.modules.topological_map import standardised_unit
+
 __all__ = ["LocalCode"]
 
 
@@ -65,8 +67,7 @@ class LocalCode(nn.Module):
             raise ValueError(
                 f"LocalCode: expected place cells [..., {self.n_cells}], got {tuple(cells.shape)}"
             )
-        z = (cells - self.mean.to(cells.dtype)) / self.std.to(cells.dtype)
-        return z / z.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+        return standardised_unit(cells, self.mean.to(cells.dtype), self.std.to(cells.dtype))
 
     def forward(self, cells: Tensor) -> Tensor:
         u = self.unit(cells)

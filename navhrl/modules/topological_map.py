@@ -10,12 +10,24 @@ from torch import Tensor, nn
 
 from navhrl.modules.gwr import GWR
 
-__all__ = ["TopologicalMap", "NORMALISATIONS", "consecutive_changes", "turn_vs_run_directions"]
+__all__ = [
+    "TopologicalMap",
+    "NORMALISATIONS",
+    "consecutive_changes",
+    "standardised_unit",
+    "turn_vs_run_directions",
+]
 
 #: ``none``: raw activities; ``zscore``: per-cell standardisation; ``unit``: standardised, then
 #: scaled to unit length (a population vector's direction), which keeps the heavy tails of the
 #: sparse ICA outputs from dominating the GWR's Euclidean distances.
 NORMALISATIONS = ("none", "zscore", "unit")
+
+
+def standardised_unit(x: Tensor, mean: Tensor, std: Tensor) -> Tensor:
+    """``z / ||z||`` with ``z = (x - mean) / std``: the ``unit`` normalisation's input space."""
+    z = (x - mean) / std
+    return z / z.norm(dim=-1, keepdim=True).clamp(min=1e-12)
 
 
 def consecutive_changes(x: Tensor, segment: Tensor, keep: Tensor, lag: int = 1) -> Tensor:
@@ -93,8 +105,9 @@ class TopologicalMap(nn.Module):
     def _normalised(self, x: Tensor, mean: Tensor, std: Tensor) -> Tensor:
         if self.normalise == "none":
             return x
-        z = (x - mean) / std
-        return z / z.norm(dim=-1, keepdim=True).clamp(min=1e-12) if self.normalise == "unit" else z
+        if self.normalise == "unit":
+            return standardised_unit(x, mean, std)
+        return (x - mean) / std
 
     def transform(self, cells: Tensor) -> Tensor:
         """The normalised (and projected) activities the GWR sees."""
