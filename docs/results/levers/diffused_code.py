@@ -26,42 +26,35 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from sklearn.cluster import KMeans
-from threadpoolctl import threadpool_limits
 from torch import Tensor, nn
 
-from navhrl.modules.topological_map import standardised_unit
+from navhrl.modules.local_code import LocalCode
 
 
 class DiffusedCode(nn.Module):
-    """``[..., n_cells]`` place cells -> ``[..., n_cells]`` diffused, standardised code."""
+    """``[..., n_cells]`` place cells -> ``[..., n_cells]`` diffused, standardised code; the
+    prototypes, their width and the cells' statistics are a :class:`LocalCode`'s."""
 
     def __init__(self, n_cells: int, n_protos: int) -> None:
         super().__init__()
-        for name, shape in [
-            ("mean", (n_cells,)),
-            ("std", (n_cells,)),
-            ("centres", (n_protos, n_cells)),
-            ("values", (n_protos, n_cells)),
-            ("out_mean", (n_cells,)),
-            ("out_std", (n_cells,)),
-        ]:
-            self.register_buffer(name, torch.zeros(shape))
-        self.register_buffer("sigma", torch.tensor(1.0))
+        self.bumps = LocalCode(n_cells, n_protos)
+        self.register_buffer("values", torch.zeros(n_protos, n_cells))
+        self.register_buffer("out_mean", torch.zeros(n_cells))
+        self.register_buffer("out_std", torch.ones(n_cells))
 
     @property
     def n_cells(self) -> int:
-        return self.centres.shape[1]
+        return self.bumps.n_cells
 
     @property
     def out_dim(self) -> int:
         return self.values.shape[1]
 
     def raw(self, cells: Tensor) -> Tensor:
-        u = standardised_unit(cells, self.mean.to(cells.dtype), self.std.to(cells.dtype))
-        c = self.centres.to(u.dtype)
+        """The kernel-weighted mean of the prototypes' diffused cells."""
+        u, c = self.bumps.unit(cells), self.bumps.centres.to(cells.dtype)
         d2 = (u.square().sum(-1, keepdim=True) - 2 * u @ c.T + c.square().sum(-1)).clamp(min=0)
-        w = torch.softmax(-d2 / (2 * self.sigma.to(u.dtype).square()), dim=-1)
+        w = torch.softmax(-d2 / (2 * self.bumps.sigma.to(u.dtype).square()), dim=-1)
         return w @ self.values.to(u.dtype)
 
     def forward(self, cells: Tensor) -> Tensor:
@@ -72,15 +65,15 @@ class DiffusedCode(nn.Module):
     def fit(
         cls, cells: Tensor, seq: np.ndarray, n_protos: int, t: int, width: float, seed: int
     ) -> DiffusedCode:
+        """Prototypes as :meth:`LocalCode.fit`; ``t`` steps of the lazy walk between the
+        prototypes of consecutive frames of one sequence (``seq``: one id per row of
+        ``cells``)."""
         x = cells.double()
         out = cls(x.shape[1], n_protos).double()
-        out.mean, out.std = x.mean(0), x.std(0).clamp(min=1e-12)
-        z = (x - out.mean) / out.std
-        u = standardised_unit(x, out.mean, out.std)
-        with threadpool_limits(1):
-            km = KMeans(n_protos, init="k-means++", n_init=1, random_state=seed).fit(u.numpy())
-        lab = torch.from_numpy(km.labels_).long()
-        centres = torch.from_numpy(km.cluster_centers_)
+        out.bumps = LocalCode.fit(cells, n_protos, width, seed).double()
+        u, centres = out.bumps.unit(x), out.bumps.centres
+        lab = torch.cdist(u, centres).argmin(1)
+        z = (x - out.bumps.mean) / out.bumps.std
         counts = torch.bincount(lab, minlength=n_protos).double().clamp(min=1)
         values = torch.zeros(n_protos, x.shape[1], dtype=torch.double).index_add_(0, lab, z)
         values /= counts[:, None]
@@ -96,9 +89,7 @@ class DiffusedCode(nn.Module):
         walk = 0.5 * eye + 0.5 * torch.where(deg > 0, trans / deg.clamp(min=1e-12), eye)
         for _ in range(t):
             values = walk @ values
-        gaps = torch.cdist(centres, centres) + torch.diag(torch.full((n_protos,), torch.inf))
-        out.centres, out.values = centres, values
-        out.sigma = width * gaps.min(1).values.median()
+        out.values = values
         r = out.raw(x)
         out.out_mean, out.out_std = r.mean(0), r.std(0).clamp(min=1e-12)
         return out.float()
