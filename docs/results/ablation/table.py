@@ -1,0 +1,101 @@
+"""The paper-scale ablation table: the default recipe minus one change at a time, HRL-14.
+
+Reads ``paper.json`` (the ablation runs) and ``../paper-scale/robots-256.json`` (the default
+recipe's runs on the same cells and maps) and prints one Markdown row per change, both seeds in
+each cell (seed 0 / seed 1):
+
+    python docs/results/ablation/table.py
+
+Columns: the first training-time evaluation with >= 90% success from the fixed start and on the
+validation starts, the convergence episode (the stage's rule: 5 evaluations in a row at 100%),
+how many fixed-start evaluations after the first >= 90% fall below 90%, and the kept policy's
+final success through the live chain from the fixed start and from random starts (256 greedy
+episodes each).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_RUNS = HERE.parent / "paper-scale" / "robots-256.json"
+ABLATION_RUNS = HERE / "paper.json"
+SEEDS = (0, 1)
+
+
+def _evaluations(run: dict) -> list[dict[str, float]] | None:
+    """The training-time evaluations, or None where the record keeps only their count."""
+    rows = run["training_evaluations"] if "training_evaluations" in run else run["evaluations"]
+    if not isinstance(rows, list):
+        return None
+    keys = ("episode", "success", "val_success")
+    return [{k: float(row[k]) for k in keys} for row in rows]
+
+
+def _first(evaluations: Iterable[dict[str, float]], key: str) -> int | None:
+    return next((int(e["episode"]) for e in evaluations if e[key] >= 0.9), None)
+
+
+def _episode(value: int | None) -> str:
+    return "-" if value is None else f"{value:,}"
+
+
+def _percent(value: float) -> str:
+    return f"{100 * value:.1f}".removesuffix(".0")
+
+
+def run_cells(run: dict) -> dict[str, str]:
+    """One run's column values, as the findings' tables state them."""
+    evaluations = _evaluations(run)
+    final = run["final_success"]
+    kept = {"fixed": _percent(final["live_fixed"]), "random": _percent(final["live_random"])}
+    converged = _episode(run["table2"]["convergence_episode"])
+    if evaluations is None:
+        return {"first": "not recorded", "converged": converged, "below": "not recorded", **kept}
+    first_fixed = _first(evaluations, "success")
+    after = [e for e in evaluations if first_fixed is not None and e["episode"] > first_fixed]
+    below = sum(e["success"] < 0.9 for e in after)
+    return {
+        "first": f"{_episode(first_fixed)} / {_episode(_first(evaluations, 'val_success'))}",
+        "converged": converged,
+        "below": f"{below} of {len(after)}",
+        **kept,
+    }
+
+
+def table(default: dict[str, dict], ablations: dict[str, dict]) -> list[str]:
+    """Markdown lines: the default recipe first, then each ablation with both seeds."""
+    names = dict.fromkeys(key.rsplit("-s", 1)[0] for key in ablations)
+    rows = [("default recipe", [default[f"hrl-s{s}"] for s in SEEDS])]
+    for name in names:
+        runs = [ablations.get(f"{name}-s{s}") for s in SEEDS]
+        if all(runs):
+            rows.append((f"`{name}`", runs))
+    lines = [
+        "| recipe | first >= 90%: fixed start / validation | converged | below 90% after the first"
+        " >= 90% | kept policy, live: fixed start | random starts |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, runs in rows:
+        cells = [run_cells(run) for run in runs]
+
+        def both(key: str, sep: str = " ; ", cells: list[dict[str, str]] = cells) -> str:
+            return sep.join(c[key] for c in cells)
+
+        lines.append(
+            f"| {label} | {both('first')} | {both('converged')} | {both('below')} | "
+            f"{both('fixed', ' / ')}% | {both('random', ' / ')}% |"
+        )
+    return lines
+
+
+def main() -> None:
+    default = json.loads(DEFAULT_RUNS.read_text())["runs"]
+    ablations = json.loads(ABLATION_RUNS.read_text())["runs"]
+    print("\n".join(table(default, ablations)))
+
+
+if __name__ == "__main__":
+    main()
