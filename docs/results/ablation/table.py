@@ -7,10 +7,12 @@ each cell (seed 0 / seed 1):
     python docs/results/ablation/table.py
 
 Columns: the first training-time evaluation with >= 90% success from the fixed start and on the
-validation starts, the convergence episode (the stage's rule: 5 evaluations in a row at 100%),
-how many fixed-start evaluations after the first >= 90% fall below 90%, and the kept policy's
-final success through the live chain from the fixed start and from random starts (256 greedy
-episodes each).
+validation starts; the convergence episode (the report's rule,
+``navhrl.stages.navigate_analysis.convergence_episode``: the reward stays within 10% of its final
+plateau from there on, the last five evaluations at >= 90% mean success); how many fixed-start
+evaluations after the first >= 90% fall below 90%, and how many from episode 30,000 on
+(at 0%); the kept policy's final success through the live chain from the fixed start and from
+random starts (256 greedy episodes each).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_RUNS = HERE.parent / "paper-scale" / "robots-256.json"
 ABLATION_RUNS = HERE / "paper.json"
 SEEDS = (0, 1)
+LATE_EPISODE = 30_000
 
 
 def _evaluations(run: dict) -> list[dict[str, float]] | None:
@@ -53,14 +56,19 @@ def run_cells(run: dict) -> dict[str, str]:
     kept = {"fixed": _percent(final["live_fixed"]), "random": _percent(final["live_random"])}
     converged = _episode(run["table2"]["convergence_episode"])
     if evaluations is None:
-        return {"first": "not recorded", "converged": converged, "below": "not recorded", **kept}
+        missing = dict.fromkeys(("first", "below", "late"), "not recorded")
+        return {**missing, "converged": converged, **kept}
     first_fixed = _first(evaluations, "success")
     after = [e for e in evaluations if first_fixed is not None and e["episode"] > first_fixed]
     below = sum(e["success"] < 0.9 for e in after)
+    late = [e for e in evaluations if e["episode"] >= LATE_EPISODE]
+    late_below = sum(e["success"] < 0.9 for e in late)
+    late_zero = sum(e["success"] == 0 for e in late)
     return {
         "first": f"{_episode(first_fixed)} / {_episode(_first(evaluations, 'val_success'))}",
         "converged": converged,
         "below": f"{below} of {len(after)}",
+        "late": f"{late_below} of {len(late)} ({late_zero})",
         **kept,
     }
 
@@ -75,8 +83,9 @@ def table(default: dict[str, dict], ablations: dict[str, dict]) -> list[str]:
             rows.append((f"`{name}`", runs))
     lines = [
         "| recipe | first >= 90%: fixed start / validation | converged | below 90% after the first"
-        " >= 90% | kept policy, live: fixed start | random starts |",
-        "|---|---|---|---|---|---|",
+        " >= 90% | below 90% from 30,000 on (at 0%) | kept policy, live: fixed start |"
+        " random starts |",
+        "|---|---|---|---|---|---|---|",
     ]
     for label, runs in rows:
         cells = [run_cells(run) for run in runs]
@@ -86,7 +95,7 @@ def table(default: dict[str, dict], ablations: dict[str, dict]) -> list[str]:
 
         lines.append(
             f"| {label} | {both('first')} | {both('converged')} | {both('below')} | "
-            f"{both('fixed', ' / ')}% | {both('random', ' / ')}% |"
+            f"{both('late')} | {both('fixed', ' / ')}% | {both('random', ' / ')}% |"
         )
     return lines
 
