@@ -2,7 +2,7 @@
 
 Reads ``paper.json`` (the ablation runs) and ``../paper-scale/robots-256.json`` (the default
 recipe's runs on the same cells and maps) and prints one Markdown row per change, both seeds in
-each cell (seed 0 / seed 1):
+each cell (seed 0 ; seed 1, the percentages seed 0 / seed 1):
 
     python docs/results/ablation/table.py
 
@@ -21,6 +21,8 @@ import json
 from collections.abc import Iterable
 from pathlib import Path
 
+from navhrl.stages.navigate_table2 import SOLVED, first_validation
+
 HERE = Path(__file__).resolve().parent
 DEFAULT_RUNS = HERE.parent / "paper-scale" / "robots-256.json"
 ABLATION_RUNS = HERE / "paper.json"
@@ -37,12 +39,12 @@ def _evaluations(run: dict) -> list[dict[str, float]] | None:
     return [{k: float(row[k]) for k in keys} for row in rows]
 
 
-def _first(evaluations: Iterable[dict[str, float]], key: str) -> int | None:
-    return next((int(e["episode"]) for e in evaluations if e[key] >= 0.9), None)
+def _first_fixed(evaluations: Iterable[dict[str, float]]) -> int | None:
+    return next((int(e["episode"]) for e in evaluations if e["success"] >= SOLVED), None)
 
 
-def _episode(value: int | None) -> str:
-    return "-" if value is None else f"{value:,}"
+def _episode(value: float | None) -> str:
+    return "-" if value is None else f"{int(value):,}"
 
 
 def _percent(value: float) -> str:
@@ -58,19 +60,23 @@ def run_cells(run: dict) -> dict[str, str]:
     if evaluations is None:
         missing = dict.fromkeys(("first", "below", "late"), "not recorded")
         return {**missing, "converged": converged, **kept}
-    first_fixed = _first(evaluations, "success")
+    first_fixed = _first_fixed(evaluations)
     after = [e for e in evaluations if first_fixed is not None and e["episode"] > first_fixed]
-    below = sum(e["success"] < 0.9 for e in after)
+    below = sum(e["success"] < SOLVED for e in after)
     late = [e for e in evaluations if e["episode"] >= LATE_EPISODE]
-    late_below = sum(e["success"] < 0.9 for e in late)
+    late_below = sum(e["success"] < SOLVED for e in late)
     late_zero = sum(e["success"] == 0 for e in late)
     return {
-        "first": f"{_episode(first_fixed)} / {_episode(_first(evaluations, 'val_success'))}",
+        "first": f"{_episode(first_fixed)} / {_episode(first_validation(evaluations))}",
         "converged": converged,
         "below": f"{below} of {len(after)}",
         "late": f"{late_below} of {len(late)} ({late_zero})",
         **kept,
     }
+
+
+def _join(cells: list[dict[str, str]], key: str, sep: str = " ; ") -> str:
+    return sep.join(cell[key] for cell in cells)
 
 
 def table(default: dict[str, dict], ablations: dict[str, dict]) -> list[str]:
@@ -83,20 +89,15 @@ def table(default: dict[str, dict], ablations: dict[str, dict]) -> list[str]:
             rows.append((f"`{name}`", runs))
     lines = [
         "| recipe | first >= 90%: fixed start / validation | converged | below 90% after the first"
-        " >= 90% | below 90% from 30,000 on (at 0%) | kept policy, live: fixed start |"
+        f" >= 90% | below 90% from {LATE_EPISODE:,} on (at 0%) | kept policy, live: fixed start |"
         " random starts |",
         "|---|---|---|---|---|---|---|",
     ]
     for label, runs in rows:
         cells = [run_cells(run) for run in runs]
-
-        def both(key: str, sep: str = " ; ", cells: list[dict[str, str]] = cells) -> str:
-            return sep.join(c[key] for c in cells)
-
-        lines.append(
-            f"| {label} | {both('first')} | {both('converged')} | {both('below')} | "
-            f"{both('late')} | {both('fixed', ' / ')}% | {both('random', ' / ')}% |"
-        )
+        columns = [_join(cells, key) for key in ("first", "converged", "below", "late")]
+        percents = [_join(cells, key, " / ") + "%" for key in ("fixed", "random")]
+        lines.append("| " + " | ".join([label, *columns, *percents]) + " |")
     return lines
 
 
