@@ -11,11 +11,16 @@ uses only which frames followed each other in the robot's own record.
 
     python docs/results/levers/diffused_code.py profile MAPS_DIR DATASET_DIR t,prototypes,width...
     python docs/results/levers/diffused_code.py run T PROTOTYPES WIDTH <navhrl overrides>
+    python docs/results/levers/diffused_code.py map T PROTOTYPES WIDTH <navhrl overrides>
 
 ``profile``: the code's locality profile (as ``docs/results/swings/code_locality.py``) on the
 maps stage's pose-grid cache; ``run``: ``navhrl`` with ``agent.input_code=local``'s input layer
 replaced by this code (add ``agent.input_code=local``; the agent folder gets a
-``-diff<t>-<prototypes>-<width>`` suffix).
+``-diff<t>-<prototypes>-<width>`` suffix); ``map``: ``navhrl`` whose PC-GWR is fitted on this
+code of the exploration frames (``map.nodes`` nodes, the maps stage's GWR constants and seed;
+the code seeded by ``map.seed``): the node, the subgoal edges, the regions and Table 1's cells
+come from it, while the Q-networks read the place cells as by default (the agent folder gets a
+``-diffmap<t>-<prototypes>-<width>`` suffix).
 """
 
 from __future__ import annotations
@@ -168,10 +173,101 @@ def run_main(t: int, protos: int, width: float) -> None:
     entry()
 
 
+class CodedMap(nn.Module):
+    """A PC-GWR over a code of the place cells: ``cells -> code -> map``, with the map's
+    ``n_nodes``, ``edges`` and ``is_fitted`` (what ``MapTransform`` and the stage read)."""
+
+    def __init__(self, code: nn.Module, topological_map: nn.Module) -> None:
+        super().__init__()
+        self.code, self.map = code, topological_map
+
+    @property
+    def n_nodes(self) -> int:
+        return self.map.n_nodes
+
+    @property
+    def edges(self) -> Tensor:
+        return self.map.edges
+
+    @property
+    def is_fitted(self) -> bool:
+        return self.map.is_fitted
+
+    @torch.no_grad()
+    def forward(self, cells: Tensor) -> Tensor:
+        return self.map(self.code(cells))
+
+
+def map_main(t: int, protos: int, width: float) -> None:
+    import navhrl.stages.navigate as nav
+    from navhrl.cli import entry
+    from navhrl.modules.topological_map import TopologicalMap
+    from navhrl.stages.common import exploration_dataset, make_renderer
+    from navhrl.stages.maps import gwr_constants, trained_maps
+    from navhrl.stages.maps_analysis import node_degrees, node_regions
+    from navhrl.stages.navigate_analysis import node_mean_cells
+
+    folder_of, setup_of = nav.agent_folder, nav.navigation_setup
+
+    def agent_folder(cfg):
+        f = folder_of(cfg)
+        return f.with_name(f"{f.name}-diffmap{t}-{protos}-{width:g}")
+
+    def navigation_setup(cfg):
+        base = setup_of(cfg)
+        if base["cache"] is None:
+            raise ValueError("diffused_code.py map needs agent.encoding=cache")
+        _, data, _ = trained_maps(cfg)
+        cells = data["pc_cells"].float()
+        seq = exploration_sequences(exploration_dataset(cfg)[2], int(cfg.map.subsample))
+        if len(seq) != len(cells):
+            raise ValueError(f"{len(seq)} sequence ids for {len(cells)} exploration frames")
+        code = DiffusedCode.fit(cells, seq, protos, t, width, int(cfg.map.seed))
+        pc_kwargs, _ = gwr_constants(cfg)
+        with torch.no_grad():
+            fitted = TopologicalMap.fit_to_size(
+                code(cells),
+                int(cfg.map.nodes),
+                cfg.map.normalise,
+                max_fits=int(cfg.map.max_fits),
+                **pc_kwargs,
+            )
+        coded = CodedMap(code, fitted)
+        nodes = coded(cells)
+        regions = node_regions(nodes, data["pc_pose"][:, :2].float(), coded.n_nodes)
+        print(
+            "diffused-code PC-GWR:",
+            json.dumps(
+                {
+                    "degree": node_degrees(coded.edges, coded.n_nodes).tolist(),
+                    "spread": [round(v, 2) for v in regions["spread"].tolist()],
+                }
+            ),
+            flush=True,
+        )
+        renderer = make_renderer(cfg)
+        nets = nav.trained_encoders(cfg)[0]
+        return {
+            **base,
+            "make_env": nav.env_factory(cfg, renderer, base["cache"], coded),
+            "make_live_env": nav.env_factory(cfg, renderer, nets["place_cells"], coded),
+            "n_nodes": int(coded.n_nodes),
+            "node_cells": node_mean_cells(cells, nodes, coded.n_nodes),
+            "centroid": regions["centroid"],
+            "edges": coded.edges,
+        }
+
+    nav.agent_folder, nav.navigation_setup = agent_folder, navigation_setup
+    sys.argv = [sys.argv[0], *sys.argv[5:]]
+    entry()
+
+
 if __name__ == "__main__":
     if sys.argv[1] == "profile":
         profile_main(Path(sys.argv[2]), sys.argv[3], sys.argv[4:])
     elif sys.argv[1] == "run":
         run_main(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]))
+    elif sys.argv[1] == "map":
+        map_main(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]))
     else:
         raise SystemExit(__doc__)
