@@ -115,6 +115,17 @@ def exploration_sequences(dataset: str | Path, subsample: int) -> np.ndarray:
     return np.concatenate(ids)
 
 
+def map_data_sequences(cfg, n_frames: int) -> np.ndarray:
+    """:func:`exploration_sequences` of the run's exploration dataset, checked against the
+    ``n_frames`` rows of the maps stage's data."""
+    from navhrl.stages.common import exploration_dataset
+
+    seq = exploration_sequences(exploration_dataset(cfg)[2], int(cfg.map.subsample))
+    if len(seq) != n_frames:
+        raise ValueError(f"{len(seq)} sequence ids for {n_frames} exploration frames")
+    return seq
+
+
 def profile_main(maps: Path, dataset: str, variants: list[str]) -> None:
     sys.path.insert(0, str(Path(__file__).parents[1] / "swings"))
     from code_locality import profile
@@ -142,7 +153,6 @@ def profile_main(maps: Path, dataset: str, variants: list[str]) -> None:
 def run_main(t: int, protos: int, width: float) -> None:
     import navhrl.stages.navigate as nav
     from navhrl.cli import entry
-    from navhrl.stages.common import exploration_dataset
 
     seen = {}
     folder_of, setup_of = nav.agent_folder, nav.navigation_setup
@@ -158,10 +168,7 @@ def run_main(t: int, protos: int, width: float) -> None:
     def local_code(agent, cells):
         if agent.input_code != "local":
             return None
-        cfg = seen["cfg"]
-        seq = exploration_sequences(exploration_dataset(cfg)[2], int(cfg.map.subsample))
-        if len(seq) != len(cells):
-            raise ValueError(f"{len(seq)} sequence ids for {len(cells)} exploration frames")
+        seq = map_data_sequences(seen["cfg"], len(cells))
         return DiffusedCode.fit(cells, seq, protos, t, width, int(agent.seed))
 
     nav.agent_folder, nav.navigation_setup, nav.local_code = (
@@ -202,7 +209,7 @@ def map_main(t: int, protos: int, width: float) -> None:
     import navhrl.stages.navigate as nav
     from navhrl.cli import entry
     from navhrl.modules.topological_map import TopologicalMap
-    from navhrl.stages.common import exploration_dataset, make_renderer
+    from navhrl.stages.common import make_renderer
     from navhrl.stages.maps import gwr_constants, trained_maps
     from navhrl.stages.maps_analysis import node_degrees, node_regions
     from navhrl.stages.navigate_analysis import node_mean_cells
@@ -219,9 +226,7 @@ def map_main(t: int, protos: int, width: float) -> None:
             raise ValueError("diffused_code.py map needs agent.encoding=cache")
         _, data, _ = trained_maps(cfg)
         cells = data["pc_cells"].float()
-        seq = exploration_sequences(exploration_dataset(cfg)[2], int(cfg.map.subsample))
-        if len(seq) != len(cells):
-            raise ValueError(f"{len(seq)} sequence ids for {len(cells)} exploration frames")
+        seq = map_data_sequences(cfg, len(cells))
         code = DiffusedCode.fit(cells, seq, protos, t, width, int(cfg.map.seed))
         pc_kwargs, _ = gwr_constants(cfg)
         with torch.no_grad():
