@@ -133,3 +133,39 @@ def test_pca_place_cells_share_the_hd_network_and_feed_the_maps(tmp_path) -> Non
     assert pca_maps != sfa_maps
     assert pca_data["pc_cells"].shape == sfa_data["pc_cells"].shape
     assert not torch.allclose(pca_data["pc_cells"], sfa_data["pc_cells"])
+
+
+def test_pc_diffusion_refits_only_the_pc_gwr_on_the_exploration_sequences(tmp_path) -> None:
+    from navhrl.modules import CodedMap, DiffusedCode
+    from navhrl.stages.common import pc_variant
+    from navhrl.stages.maps import map_data_segments
+    from navhrl.stages.navigate import agent_folder
+
+    base = ["debug=smoke", f"paths.cache_dir={tmp_path}", "encoder.baseline=false"]
+    plain = compose_config(base)
+    plain_maps, _, folder = trained_maps(plain)
+    before = _stamps(folder)
+    diffused = ["map.pc_diffusion=3", "map.pc_prototypes=16", "map.pc_width=1.5"]
+    cfg = compose_config([*base, *diffused])
+    assert pc_variant(plain) == "" and pc_variant(cfg) == ".diffused-3-16-1.5"
+    maps, data, same = trained_maps(cfg)
+    assert same == folder
+    after = _stamps(folder)
+    assert set(after) - set(before) == {"pc_gwr.diffused-3-16-1.5.safetensors"}
+    assert all(after[k] == v for k, v in before.items())  # the cells' data and HD-GWR shared
+    pc = maps["pc_gwr"]
+    assert isinstance(pc, CodedMap) and pc.n_nodes == int(cfg.map.nodes)
+    assert torch.equal(maps["hd_gwr"].gwr.weights, plain_maps["hd_gwr"].gwr.weights)
+    # the code is the one fitted on the maps' frames and their (robot, segment, phase) ids
+    cells = data["pc_cells"].float()
+    segments = map_data_segments(cfg, len(cells))
+    assert segments.shape == (len(cells), 3)
+    code = DiffusedCode.fit(cells, segments, 16, 3, 1.5, int(cfg.map.seed))
+    assert torch.equal(pc.code(cells), code(cells))
+    again, _, _ = trained_maps(cfg)  # loaded from its file
+    assert torch.equal(again["pc_gwr"](cells), pc(cells))
+    # the agents follow the PC-GWR; the code's settings shape nothing while it is off
+    idle = compose_config([*base, "map.pc_prototypes=16"])
+    assert agent_folder(idle) == agent_folder(plain) != agent_folder(cfg)
+    with pytest.raises(ValueError, match=r"map.pc_prototypes must be in \[2, \d+\]"):
+        trained_maps(compose_config([*base, "map.pc_diffusion=3", "map.pc_prototypes=100000"]))

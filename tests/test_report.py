@@ -183,8 +183,13 @@ def test_the_report_words_the_stage_metrics_as_the_stages_do() -> None:
         )
     ]
     assert maps_headline(maps) == [
-        ("PC-GWR", "14 nodes, localization error median 7.4 (chance 20.3)"),
+        ("PC-GWR", "14 nodes on the place cells, localization error median 7.4 (chance 20.3)"),
         ("HD-GWR", "8 nodes, orientation error median 19.4 deg"),
     ]
+    diffused = {**maps, "pc_gwr": {**maps["pc_gwr"], "input": "diffused code, 20 steps"}}
+    assert maps_headline(diffused)[0] == (
+        "PC-GWR",
+        "14 nodes on the diffused code, 20 steps, localization error median 7.4 (chance 20.3)",
+    )
     runs = {"cells": [{"metrics": cells}], "maps": [{"metrics": maps}]}
     assert _stage_metrics(runs) == cells_headline(cells) + maps_headline(maps)

@@ -134,6 +134,16 @@ class MapConfig:
     #: cells -> GWR input: none | zscore | unit (z-score, then unit length; tames the heavy-tailed
     #: ICA outputs: HD error 37 -> 13 deg, docs/findings.md)
     normalise: MapNormalise = MapNormalise.unit
+    #: PC-GWR input: 0 = the place cells; t > 0 = their code diffused t steps of a lazy random walk
+    #: between k-means prototypes of the exploration frames, linked by consecutive frames of one
+    #: turn or forward run (DiffusedCode in navhrl/modules/diffused_code.py; no pose). At paper
+    #: scale with t = 20: no hub node (degrees 2-6 against 2-13), localization 7.4 -> 6.1 units,
+    #: and HRL-14 falls back a third as often late in training (docs/findings.md)
+    pc_diffusion: int = 0
+    #: the diffused code's prototypes (k-means centres; at most the PC-GWR's training frames)
+    pc_prototypes: int = 512
+    #: the diffused code's kernel width, in median distances from a prototype to its nearest other
+    pc_width: float = 1.0
     #: HD-GWR training frames: all (turning + forward, as the PC-GWR: each turn sweeps 360-720 deg
     #: on the spot, so every place is seen at all headings) or forward (the HD network's forward
     #: runs: headings uneven, 228-459 frames per 30 deg at paper scale). Median error on a

@@ -1,6 +1,8 @@
 """Reusable numerical modules: SFA, ICA, GWR, pixel PCA, ideal place cells, the place cells' local
-code (usable outside the pipeline)."""
+and diffused codes, topological maps (usable outside the pipeline)."""
 
+from navhrl.modules.coded_map import CodedMap
+from navhrl.modules.diffused_code import DiffusedCode
 from navhrl.modules.gwr import GWR
 from navhrl.modules.hierarchical_sfa import RATLAB_LAYERS, HierarchicalSFA, LayerSpec
 from navhrl.modules.ica import ICA, amari_index
@@ -13,6 +15,8 @@ from navhrl.modules.sfa import SFA
 from navhrl.modules.topological_map import TopologicalMap
 
 __all__ = [
+    "CodedMap",
+    "DiffusedCode",
     "GWR",
     "H_DQN",
     "L_DQN",

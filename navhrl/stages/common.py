@@ -28,9 +28,12 @@ from navhrl.io import DamagedFileError, cache_lock, set_aside
 
 __all__ = [
     "HD_ONLY",
+    "PC_GWR_ONLY",
     "make_renderer",
     "cache_key",
     "hd_variant",
+    "idle_map_options",
+    "pc_variant",
     "exploration_dataset",
     "load_or_rebuild",
     "one_thread",
@@ -101,6 +104,7 @@ NEUTRAL = {
     ("encoder", "place_model"): "sfa",
     ("encoder", "hd_pairs"): "consecutive",
     ("map", "hd_projection"): 0,
+    ("map", "pc_diffusion"): 0,
     ("agent", "neighbour_subgoals"): False,
     ("agent", "no_return"): False,
     ("agent", "no_reverse"): False,
@@ -119,6 +123,10 @@ NEUTRAL = {
 #: the HD artefacts carry them in their file names instead (``hd_variant``). The HD options
 #: older than this list stay in the keys, so the caches made before it keep their folders.
 HD_ONLY = frozenset({("encoder", "hd_pairs"), ("map", "hd_projection")})
+#: options that shape only the PC-GWR: left out of the maps folder's key (the exploration frames'
+#: cells and the pose-grid caches there do not depend on them); the PC-GWR's file name carries
+#: them instead (``pc_variant``)
+PC_GWR_ONLY = frozenset({("map", "pc_diffusion"), ("map", "pc_prototypes"), ("map", "pc_width")})
 _ABSENT = object()
 
 
@@ -170,6 +178,23 @@ def hd_variant(cfg: DictConfig, groups: tuple[str, ...] = ("encoder", "map")) ->
         if NEUTRAL.get((group, key), _ABSENT) != value:
             parts.append(f".{key}-{value}")
     return "".join(parts)
+
+
+def pc_variant(cfg: DictConfig) -> str:
+    """File-name suffix of the PC-GWR: ``""`` for a map of the place cells themselves, else
+    e.g. ``".diffused-20-512-1"`` (``map.pc_diffusion``, ``pc_prototypes``, ``pc_width``)."""
+    steps = int(cfg.map.pc_diffusion)
+    if not steps:
+        return ""
+    return f".diffused-{steps}-{int(cfg.map.pc_prototypes)}-{float(cfg.map.pc_width):g}"
+
+
+def idle_map_options(cfg: DictConfig) -> frozenset:
+    """The PC-GWR options that shape nothing in ``cfg`` (the diffused code's prototypes and
+    width while ``map.pc_diffusion`` is 0): left out of the agents' keys."""
+    if int(cfg.map.pc_diffusion):
+        return frozenset()
+    return frozenset({("map", "pc_prototypes"), ("map", "pc_width")})
 
 
 def exploration_dataset(cfg: DictConfig) -> tuple[dict, dict, Path]:

@@ -14,18 +14,20 @@ from omegaconf import DictConfig, OmegaConf
 
 from navhrl.checkpoints import check_finite, load_module, save_module
 from navhrl.io import cache_lock, load_tensors, save_tensors, write_json
-from navhrl.modules import TopologicalMap
+from navhrl.modules import CodedMap, DiffusedCode, TopologicalMap
 from navhrl.modules.topological_map import consecutive_changes, turn_vs_run_directions
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.cells_analysis import encode_frames, pose_grid, probe, reads_pose
 from navhrl.stages.common import (
     HD_ONLY,
+    PC_GWR_ONLY,
     cache_key,
     exploration_dataset,
     hd_variant,
     load_or_rebuild,
     make_renderer,
     one_thread,
+    pc_variant,
 )
 from navhrl.stages.maps_analysis import (
     edge_geometry,
@@ -123,7 +125,9 @@ def gwr_constants(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
 def maps_folder(cfg: DictConfig) -> Path:
     """The maps' cache entry, ``paths.cache_dir/maps/<layout>-<hash>`` (whether or not the maps
     are trained yet)."""
-    key = cache_key(cfg, "world", "camera", "explore", "encoder", "map", ignore=HD_ONLY)
+    key = cache_key(
+        cfg, "world", "camera", "explore", "encoder", "map", ignore=HD_ONLY | PC_GWR_ONLY
+    )
     return Path(cfg.paths.cache_dir) / "maps" / f"{cfg.world.layout}-{key}"
 
 
@@ -148,6 +152,19 @@ def segment_ids(split, step: int, phase: int) -> torch.Tensor:
     return torch.stack([robot, seg, torch.full_like(seg, phase)], -1)
 
 
+def map_data_segments(cfg: DictConfig, n_frames: int) -> torch.Tensor:
+    """``[n_frames, 3]`` (robot, segment, phase: 0 turning, 1 forward) of the maps' training
+    frames (every ``map.subsample``-th turning, then forward frame), checked against their
+    number."""
+    splits, _, _ = exploration_dataset(cfg)
+    step = int(cfg.map.subsample)
+    phases = enumerate(("turning", "forward"))
+    segment = torch.cat([segment_ids(splits[k], step, phase) for phase, k in phases])
+    if len(segment) != n_frames:
+        raise ValueError(f"{len(segment)} segment ids for {n_frames} map frames: stale cache?")
+    return segment
+
+
 def hd_projection(cfg: DictConfig, n_frames: int) -> Callable[[torch.Tensor], torch.Tensor]:
     """``map.hd_projection`` > 0: the HD-GWR's input projection, fitted on its (normalised)
     training frames: the ``k`` directions that change most within a turn on the spot relative
@@ -161,13 +178,7 @@ def hd_projection(cfg: DictConfig, n_frames: int) -> Callable[[torch.Tensor], to
         )
 
     def directions(z: torch.Tensor) -> torch.Tensor:  # called only when the HD-GWR is fitted
-        splits, _, _ = exploration_dataset(cfg)
-        step = int(cfg.map.subsample)
-        phases = enumerate(("turning", "forward"))
-        segment = torch.cat([segment_ids(splits[k], step, phase) for phase, k in phases])
-        if len(segment) != n_frames:
-            msg = f"{len(segment)} segment ids for {n_frames} HD-GWR frames: stale cache?"
-            raise ValueError(msg)
+        segment = map_data_segments(cfg, n_frames)
         turning = segment[:, 2] == 0
         turn = consecutive_changes(z, segment, turning)
         run = consecutive_changes(z, segment, ~turning)
@@ -194,20 +205,55 @@ def _trained_maps(
         ("pc_gwr", data["pc_cells"], int(cfg.map.nodes), pc_kwargs),
         ("hd_gwr", data["hd_cells"], int(cfg.map.hd_nodes), hd_kwargs),
     ):
-        path = folder / f"{name}{hd_variant(cfg) if name == 'hd_gwr' else ''}.safetensors"
+        variant = hd_variant(cfg) if name == "hd_gwr" else pc_variant(cfg)
+        path = folder / f"{name}{variant}.safetensors"
         meta = {"kind": name, "n_nodes": size, "dim": int(cells.shape[-1])}
-        empty = TopologicalMap(cfg.map.normalise)
+        diffused = name == "pc_gwr" and bool(int(cfg.map.pc_diffusion))
+        if diffused:
+            meta |= _diffusion_meta(cfg, len(cells))
+            empty = CodedMap(
+                DiffusedCode(meta["dim"], meta["prototypes"]), TopologicalMap(cfg.map.normalise)
+            )
+        else:
+            empty = TopologicalMap(cfg.map.normalise)
         loaded = load_or_rebuild(cfg, path, load_module, empty, path, expect=meta)
         if loaded is not None:
             maps[name] = loaded
             continue
         log.info("fitting %s with %d nodes on %d samples", name, size, len(cells))
-        gwr = TopologicalMap.fit_to_size(
-            cells, size, cfg.map.normalise, max_fits=int(cfg.map.max_fits), **gwr_kwargs
-        )
+        fit_kwargs = {"max_fits": int(cfg.map.max_fits), **gwr_kwargs}
+        if diffused:
+            code = DiffusedCode.fit(
+                cells.float(),
+                map_data_segments(cfg, len(cells)),
+                meta["prototypes"],
+                meta["steps"],
+                meta["width"],
+                int(cfg.map.seed),
+            )
+            gwr = CodedMap.fit_to_size(code, cells.float(), size, cfg.map.normalise, **fit_kwargs)
+        else:
+            gwr = TopologicalMap.fit_to_size(cells, size, cfg.map.normalise, **fit_kwargs)
         save_module(gwr, path, {**meta, "a_T": gwr.config()["a_T"], "search": gwr.search})
         maps[name] = gwr
     return maps, data
+
+
+def _diffusion_meta(cfg: DictConfig, n_frames: int) -> dict[str, Any]:
+    """The diffused code's settings (``map.pc_diffusion`` > 0), checked against the PC-GWR's
+    ``n_frames`` training frames."""
+    steps, prototypes = int(cfg.map.pc_diffusion), int(cfg.map.pc_prototypes)
+    width = float(cfg.map.pc_width)
+    if steps < 0:
+        raise ValueError(f"map.pc_diffusion must be >= 0 (0: none), got {steps}")
+    if not 2 <= prototypes <= n_frames:
+        raise ValueError(
+            f"map.pc_prototypes must be in [2, {n_frames}] (the PC-GWR's training frames), "
+            f"got {prototypes}"
+        )
+    if not width > 0:
+        raise ValueError(f"map.pc_width must be > 0, got {width}")
+    return {"input": "diffused", "steps": steps, "prototypes": prototypes, "width": width}
 
 
 def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
@@ -258,9 +304,12 @@ def maps_stage(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
 def _pc_metrics(cfg, pc, loc_err, chance, regions, train_nodes, data, world) -> dict[str, Any]:
     """PC-GWR: localization error on held-out poses against chance, region spread, edges."""
     contact = float(cfg.explore.speed) * int(cfg.map.subsample)
+    steps = int(cfg.map.pc_diffusion)
     return {
         "nodes": pc.n_nodes,
         "a_T": pc.config()["a_T"],
+        # what the GWR was fitted on: the place cells, or their code diffused `steps` steps
+        "input": f"diffused code, {steps} steps" if steps else "place cells",
         "localization_error_median": float(loc_err.median()),
         "localization_error_mean": float(loc_err.mean()),
         "localization_error_p90": float(loc_err.quantile(0.9)),

@@ -175,7 +175,8 @@ def maps_headline(metrics: dict) -> list[tuple[str, str]]:
     pc, hd = metrics["pc_gwr"], metrics["hd_gwr"]
     return [
         ("PC-GWR", (
-            f"{pc['nodes']} nodes, localization error median "
+            f"{pc['nodes']} nodes on the {pc.get('input', 'place cells')}, "
+            "localization error median "
             f"{pc['localization_error_median']:.1f} (chance {pc['chance_error_median']:.1f})"
         )),
         ("HD-GWR", (

@@ -37,7 +37,13 @@ from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.modules.local_code import LocalCode
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.cells_analysis import reads_pose
-from navhrl.stages.common import HD_ONLY, cache_key, load_or_rebuild, make_renderer
+from navhrl.stages.common import (
+    HD_ONLY,
+    cache_key,
+    idle_map_options,
+    load_or_rebuild,
+    make_renderer,
+)
 from navhrl.stages.maps import maps_folder, trained_maps
 from navhrl.stages.maps_analysis import node_regions
 from navhrl.stages.navigate_analysis import (
@@ -108,10 +114,10 @@ def agent_folder(cfg: DictConfig) -> Path:
     """The agent's cache entry, ``paths.cache_dir/agents/<layout>-<kind>-<hash>``: its checkpoints,
     keyed by everything that shapes the training run (the map too: it defines the hierarchical
     agent's subgoals, and where any agent's repeated move stops; not the options in
-    ``HD_ONLY``), so a rerun of the same job, in any run folder or sweep, resumes from the last
-    checkpoint instead of starting over."""
+    ``HD_ONLY``, nor the diffused code's settings while it is off), so a rerun of the same job,
+    in any run folder or sweep, resumes from the last checkpoint instead of starting over."""
     groups = ["world", "camera", "explore", "encoder", "map", "env", "agent"]
-    key = cache_key(cfg, *groups, ignore=HD_ONLY)
+    key = cache_key(cfg, *groups, ignore=HD_ONLY | idle_map_options(cfg))
     return Path(cfg.paths.cache_dir) / "agents" / f"{cfg.world.layout}-{cfg.agent.kind}-{key}"
 
 
