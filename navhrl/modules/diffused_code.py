@@ -81,6 +81,11 @@ class DiffusedCode(nn.Module):
     def n_prototypes(self) -> int:
         return self.prototypes.out_dim
 
+    @property
+    def out_dim(self) -> int:
+        """The code's size (one value per cell)."""
+        return self.values.shape[1]
+
     def weights(self, cells: Tensor) -> Tensor:
         """``[..., n_prototypes]`` kernel weights of the prototypes (rows sum to 1)."""
         u = self.prototypes.unit(cells)
