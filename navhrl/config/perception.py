@@ -138,7 +138,8 @@ class MapConfig:
     #: between k-means prototypes of the exploration frames, linked by consecutive frames of one
     #: turn or forward run (DiffusedCode in navhrl/modules/diffused_code.py; no pose). At paper
     #: scale with t = 20: no hub node (degrees 2-6 against 2-13), localization 7.4 -> 6.1 units,
-    #: and HRL-14 falls back a third as often late in training (docs/findings.md)
+    #: HRL-14 falls back a third as often late in training; at laptop scale (2500 forward frames)
+    #: HRL-14 gets far worse with it (docs/findings.md), hence off
     pc_diffusion: int = 0
     #: the diffused code's prototypes (k-means centres; at most the PC-GWR's training frames)
     pc_prototypes: int = 512
