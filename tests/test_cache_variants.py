@@ -167,5 +167,8 @@ def test_pc_diffusion_refits_only_the_pc_gwr_on_the_exploration_sequences(tmp_pa
     # the agents follow the PC-GWR; the code's settings shape nothing while it is off
     idle = compose_config([*base, "map.pc_prototypes=16"])
     assert agent_folder(idle) == agent_folder(plain) != agent_folder(cfg)
+    wider = compose_config([*base, *diffused[:2], "map.pc_width=1.0000001"])
+    assert pc_variant(wider) == ".diffused-3-16-1.0000001"
+    assert agent_folder(wider) != agent_folder(cfg)
     with pytest.raises(ValueError, match=r"map.pc_prototypes must be in \[2, \d+\]"):
         trained_maps(compose_config([*base, "map.pc_diffusion=3", "map.pc_prototypes=100000"]))

@@ -87,6 +87,24 @@ def test_fit_diffuses_the_prototypes_mean_cells_as_the_walk_matrix_power(steps: 
     torch.testing.assert_close(code(points.float()).double(), standardised, atol=1e-3, rtol=0)
 
 
+def test_code_is_the_kernel_weighted_mean_of_the_prototypes_values() -> None:
+    cells, seq, points = _chain_frames()
+    code = DiffusedCode.fit(cells, seq, n_prototypes=4, steps=2, width=1.0, seed=0)
+    x = torch.tensor([[1.0, 2.0, 0.5], [3.0, -1.0, 2.0]])
+    # by hand: unit vectors of the standardised input, squared distances to the centres,
+    # Gaussian weights exp(-d^2 / (2 sigma^2)) normalised over the prototypes
+    p = code.prototypes
+    z = (x.double() - p.mean.double()) / p.std.double()
+    u = z / z.norm(dim=-1, keepdim=True)
+    d2 = torch.cdist(u, p.centres.double()).square()
+    w = torch.exp(-d2 / (2 * p.sigma.double() ** 2))
+    w = w / w.sum(-1, keepdim=True)
+    torch.testing.assert_close(code.weights(x).double(), w, atol=1e-6, rtol=0)
+    assert not torch.allclose(w, w.round())  # a wide kernel: a blend of several prototypes
+    expected = (w @ code.values.double() - code.out_mean.double()) / code.out_std.double()
+    torch.testing.assert_close(code(x).double(), expected, atol=1e-5, rtol=0)
+
+
 def test_many_steps_pull_linked_places_together_and_leave_unlinked_ones_apart() -> None:
     cells, _, points = _chain_frames()
     # two sequences: 0-1 and 2-3 are never consecutive in one sequence

@@ -137,7 +137,8 @@ class MapConfig:
     #: PC-GWR input: 0 = the place cells; t > 0 = their code diffused t steps of a lazy random walk
     #: between k-means prototypes of the exploration frames, linked by consecutive frames of one
     #: turn or forward run (DiffusedCode in navhrl/modules/diffused_code.py; no pose). At paper
-    #: scale with t = 20: no hub node (degrees 2-6 against 2-13), localization 7.4 -> 6.1 units,
+    #: scale with t = 20: no hub node (degrees 2-6 against 4-13), localization on 3000 pose-grid
+    #: points 7.3 -> 6.1 units,
     #: HRL-14 falls back a third as often late in training; at laptop scale (2500 forward frames)
     #: HRL-14 gets far worse with it (docs/findings.md), hence off
     pc_diffusion: int = 0

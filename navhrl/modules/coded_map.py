@@ -50,7 +50,7 @@ class CodedMap(nn.Module):
         return self.map.weights
 
     @property
-    def search(self) -> list:
+    def search(self) -> list[tuple[int, float, int]]:
         return self.map.search
 
     def config(self) -> dict[str, Any]:

@@ -3,8 +3,8 @@
 The learned place cells (SFA + ICA, Section 4.1) vary with the heading at one place and alias
 distant places; a GWR fitted on them directly grows a hub node linked to most others
 (docs/findings.md). :class:`DiffusedCode` smooths them with what the robot itself recorded, no
-pose: ``k`` prototypes are the k-means centres of the exploration frames' cells in the PC-GWR's
-space (standardised, unit length: :class:`LocalCode`); consecutive frames of one exploration
+pose: ``k`` prototypes are the k-means centres of the exploration frames' cells, standardised and
+scaled to unit length (:class:`LocalCode`'s space); consecutive frames of one exploration
 sequence (a turn on the spot: the same place at another heading; a forward run: the next place)
 link their prototypes; a lazy random walk over those links,
 

@@ -182,14 +182,14 @@ def hd_variant(cfg: DictConfig, groups: tuple[str, ...] = ("encoder", "map")) ->
 
 def pc_variant(cfg: DictConfig) -> str:
     """File-name suffix of the PC-GWR: ``""`` for a map of the place cells themselves, else
-    e.g. ``".diffused-20-512-1"`` (``map.pc_diffusion``, ``pc_prototypes``, ``pc_width``)."""
+    e.g. ``".diffused-20-512-1.0"`` (``map.pc_diffusion``, ``pc_prototypes``, ``pc_width``)."""
     steps = int(cfg.map.pc_diffusion)
     if not steps:
         return ""
-    return f".diffused-{steps}-{int(cfg.map.pc_prototypes)}-{float(cfg.map.pc_width):g}"
+    return f".diffused-{steps}-{int(cfg.map.pc_prototypes)}-{float(cfg.map.pc_width)!r}"
 
 
-def idle_map_options(cfg: DictConfig) -> frozenset:
+def idle_map_options(cfg: DictConfig) -> frozenset[tuple[str, str]]:
     """The PC-GWR options that shape nothing in ``cfg`` (the diffused code's prototypes and
     width while ``map.pc_diffusion`` is 0): left out of the agents' keys."""
     if int(cfg.map.pc_diffusion):

@@ -133,7 +133,7 @@ def maps_folder(cfg: DictConfig) -> Path:
 
 def trained_maps(
     cfg: DictConfig,
-) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor], Path]:
+) -> tuple[dict[str, TopologicalMap | CodedMap], dict[str, torch.Tensor], Path]:
     """PC-GWR with exactly ``map.nodes`` nodes and HD-GWR with ``map.hd_nodes``, cached. The
     maps and their data (the exploration frames' cells) are computed with one torch thread, so
     they, and the agents' inputs that come from them, are the same with any ``threads`` or
@@ -193,7 +193,7 @@ def hd_projection(cfg: DictConfig, n_frames: int) -> Callable[[torch.Tensor], to
 
 def _trained_maps(
     cfg: DictConfig, nets: dict, folder: Path
-) -> tuple[dict[str, TopologicalMap], dict[str, torch.Tensor]]:
+) -> tuple[dict[str, TopologicalMap | CodedMap], dict[str, torch.Tensor]]:
     data = _map_data(cfg, nets, folder)
     pc_kwargs, hd_kwargs = gwr_constants(cfg)
     if int(cfg.map.hd_projection) < 0:

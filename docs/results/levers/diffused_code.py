@@ -17,8 +17,8 @@ maps stage's pose-grid cache; ``run``: ``navhrl`` with ``agent.input_code=local`
 replaced by this code (add ``agent.input_code=local``; the agent folder gets a
 ``-diff<t>-<prototypes>-<width>`` suffix); ``map``: ``navhrl`` with the PC-GWR fitted on this
 code, which the package does itself: the same as ``navhrl map.pc_diffusion=T
-map.pc_prototypes=PROTOTYPES map.pc_width=WIDTH <overrides>`` (the same map and learning curve as
-this script's former map mode, whose records are in ``diffused-map-paper.json``).
+map.pc_prototypes=PROTOTYPES map.pc_width=WIDTH <overrides>`` (records:
+``diffused-map-paper.json``).
 """
 
 from __future__ import annotations
@@ -67,7 +67,9 @@ def profile_main(maps: Path, dataset: str, variants: list[str]) -> None:
     }
     for v in variants:
         t, p, w = v.split(",")
-        code = DiffusedCode.fit(explored.float(), seq, int(p), int(t), float(w), 0).double()
+        code = DiffusedCode.fit(
+            explored.float(), torch.as_tensor(seq), int(p), int(t), float(w), 0
+        ).double()
         rows[f"diffused t={t} prototypes={p} width={w}"] = profile(code(x), pos, h)
     print(json.dumps(rows, indent=1))
 
