@@ -136,11 +136,10 @@ class MapConfig:
     normalise: MapNormalise = MapNormalise.unit
     #: PC-GWR input: 0 = the place cells; t > 0 = their code diffused t steps of a lazy random walk
     #: between k-means prototypes of the exploration frames, linked by consecutive frames of one
-    #: turn or forward run (DiffusedCode in navhrl/modules/diffused_code.py; no pose). At paper
-    #: scale with t = 20: no hub node (degrees 2-6 against 4-13), localization on 3000 pose-grid
-    #: points 7.3 -> 6.1 units,
-    #: HRL-14 falls back a third as often late in training; at laptop scale (2500 forward frames)
-    #: HRL-14 gets far worse with it (docs/findings.md), hence off
+    #: turn or forward run (DiffusedCode in navhrl/modules/diffused_code.py; no pose). Paper scale,
+    #: t = 20, five seeds: no hub node (degrees 2-6 against 4-13), HRL-14's late fall-backs a third
+    #: as many, kept policies 97.7-99.2% live from random starts (94.1-95.7%); laptop scale (2500
+    #: forward frames): HRL-14 0-25% live from the fixed start (100%), hence off (docs/findings.md)
     pc_diffusion: int = 0
     #: the diffused code's prototypes (k-means centres; at most the PC-GWR's training frames)
     pc_prototypes: int = 512
