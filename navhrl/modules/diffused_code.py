@@ -88,10 +88,8 @@ class DiffusedCode(nn.Module):
 
     def weights(self, cells: Tensor) -> Tensor:
         """``[..., n_prototypes]`` kernel weights of the prototypes (rows sum to 1)."""
-        u = self.prototypes.unit(cells)
-        c = self.prototypes.centres.to(u.dtype)
-        d2 = (u.square().sum(-1, keepdim=True) - 2 * u @ c.T + c.square().sum(-1)).clamp(min=0)
-        return torch.softmax(-d2 / (2 * self.prototypes.sigma.to(u.dtype).square()), dim=-1)
+        d2 = self.prototypes.squared_distances(cells)
+        return torch.softmax(-d2 / (2 * self.prototypes.sigma.to(d2.dtype).square()), dim=-1)
 
     def raw(self, cells: Tensor) -> Tensor:
         """The kernel-weighted mean of the prototypes' diffused cells, before standardising."""

@@ -69,12 +69,16 @@ class LocalCode(nn.Module):
             )
         return standardised_unit(cells, self.mean.to(cells.dtype), self.std.to(cells.dtype))
 
-    def forward(self, cells: Tensor) -> Tensor:
+    def squared_distances(self, cells: Tensor) -> Tensor:
+        """``[..., n_centres]`` squared distances ``||u(x) - c_j||^2`` to the centres."""
         u = self.unit(cells)
         c = self.centres.to(u.dtype)
         # ||u - c||^2 = 2 - 2 u.c for unit u; centres (means of unit vectors) are shorter
-        d2 = (u.square().sum(-1, keepdim=True) - 2 * u @ c.T + c.square().sum(-1)).clamp(min=0)
-        return torch.exp(-d2 / (2 * self.sigma.to(u.dtype).square()))
+        return (u.square().sum(-1, keepdim=True) - 2 * u @ c.T + c.square().sum(-1)).clamp(min=0)
+
+    def forward(self, cells: Tensor) -> Tensor:
+        d2 = self.squared_distances(cells)
+        return torch.exp(-d2 / (2 * self.sigma.to(d2.dtype).square()))
 
     @classmethod
     @torch.no_grad()
