@@ -7,19 +7,22 @@ carry the cell activities (Section 4.1); a map transform adds ``pc_node`` (Secti
 :class:`PoseCacheTransform` is the drop-in for the place-cell ``EncoderTransform`` that training
 uses: the same network's cells, precomputed on a pose grid (:class:`PoseCodeCache`) and looked
 up at the env's ``pose`` instead of rendered and encoded, on an env built with
-``pixels=False``. Both chains are ``TransformedEnv(NavigationEnv, Compose(cells, MapTransform))``.
+``pixels=False``. Both chains are ``TransformedEnv(NavigationEnv, Compose(cells, MapTransform))``;
+with ``agent.place_filter`` a :class:`PlaceFilterTransform` goes between the two.
 """
 
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from navhrl.envs.pose_cache import PoseCodeCache
+from navhrl.modules.place_filter import PlaceFilter
 
-__all__ = ["EncoderTransform", "MapTransform", "PoseCacheTransform"]
+__all__ = ["EncoderTransform", "MapTransform", "PlaceFilterTransform", "PoseCacheTransform"]
 
 
 class EncoderTransform(Transform):
@@ -157,5 +160,62 @@ class PoseCacheTransform(Transform):
         device = observation_spec[self.in_keys[0]].device
         observation_spec[self.out_keys[0]] = Unbounded(
             shape=(*observation_spec.shape, self.cache.n_cells), dtype=torch.float32, device=device
+        )
+        return observation_spec
+
+
+class PlaceFilterTransform(Transform):
+    """Replace each step's ``place_cells`` by a :class:`PlaceFilter`'s output, the belief over
+    its prototypes riding along in the observation (``place_belief``): an episode's first frame
+    starts it, every step updates it from the previous observation's. Since the belief is part of
+    the observation, partial resets, evaluations that assemble their robots' observations and
+    checkpoints carry it as they carry the cells. Goes between the cells' transform and the
+    :class:`MapTransform`, which then reads the filtered cells.
+
+    Args:
+        place_filter: the fitted filter.
+        cells_key: the observation it reads and overwrites.
+        belief_key: the belief it adds.
+    """
+
+    def __init__(
+        self,
+        place_filter: PlaceFilter,
+        cells_key: str = "place_cells",
+        belief_key: str = "place_belief",
+    ) -> None:
+        super().__init__(in_keys=[cells_key], out_keys=[cells_key, belief_key])
+        self.place_filter = place_filter
+        self.cells_key, self.belief_key = cells_key, belief_key
+
+    def _write(self, out: TensorDictBase, belief: torch.Tensor) -> TensorDictBase:
+        out.set(self.belief_key, belief)
+        out.set(self.cells_key, self.place_filter.decode(belief))
+        return out
+
+    @torch.no_grad()
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        return self._write(
+            tensordict_reset, self.place_filter.start(tensordict_reset[self.cells_key])
+        )
+
+    @torch.no_grad()
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
+        if self.belief_key not in tensordict:
+            raise KeyError(
+                f"PlaceFilterTransform needs the previous observation's {self.belief_key!r} in "
+                "the step's input (reset the env first, and keep the key in the observations)"
+            )
+        belief = self.place_filter.update(
+            tensordict[self.belief_key], next_tensordict[self.cells_key]
+        )
+        return self._write(next_tensordict, belief)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        cells = observation_spec[self.cells_key]
+        observation_spec[self.belief_key] = Unbounded(
+            shape=(*observation_spec.shape, self.place_filter.n_prototypes),
+            dtype=torch.float32,
+            device=cells.device,
         )
         return observation_spec

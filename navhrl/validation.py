@@ -166,6 +166,8 @@ RULES: dict[str, Rule] = {
     "agent.max_grad_norm": optional(positive()),
     "agent.input_clip": optional(positive()),
     "agent.input_noise": non_negative(),
+    "agent.place_filter": at_least(0),
+    "agent.place_filter_floor": ((lambda v: _is_num(v) and 0 <= v < 1), "a number in [0, 1)"),
     "agent.cache_spacing": positive(),
     "agent.hindsight": at_least(0),
     "agent.action_repeat": at_least(1),

@@ -172,3 +172,26 @@ def test_pc_diffusion_refits_only_the_pc_gwr_on_the_exploration_sequences(tmp_pa
     assert agent_folder(wider) != agent_folder(cfg)
     with pytest.raises(ValueError, match=r"map.pc_prototypes must be in \[2, \d+\]"):
         trained_maps(compose_config([*base, "map.pc_diffusion=3", "map.pc_prototypes=100000"]))
+
+
+def test_place_filter_keys_the_agent_and_fits_on_the_maps_frames(tmp_path) -> None:
+    from navhrl.modules import PlaceFilter
+    from navhrl.stages.maps import map_data_segments
+    from navhrl.stages.navigate import agent_folder, place_filter
+
+    base = ["debug=smoke", f"paths.cache_dir={tmp_path}", "encoder.baseline=false"]
+    plain = compose_config(base)
+    assert place_filter(plain, torch.zeros(3, 2)) is None
+    # at their neutral values the filter's settings leave the agents' keys as they were
+    neutral = compose_config([*base, "agent.place_filter=0", "agent.place_filter_floor=0.001"])
+    assert agent_folder(neutral) == agent_folder(plain)
+    cfg = compose_config([*base, "agent.place_filter=16"])
+    floor = compose_config([*base, "agent.place_filter=16", "agent.place_filter_floor=0.01"])
+    assert len({agent_folder(plain), agent_folder(cfg), agent_folder(floor)}) == 3
+    _, data, _ = trained_maps(cfg)
+    cells = data["pc_cells"].float()
+    filt = place_filter(cfg, cells)
+    segments = map_data_segments(cfg, len(cells))
+    same = PlaceFilter.fit(cells, segments, 16, 0.001, int(cfg.map.seed))
+    assert filt.n_prototypes == 16 and filt.floor == 0.001
+    assert torch.equal(filt.walk, same.walk) and torch.equal(filt.means, same.means)

@@ -13,6 +13,7 @@ from torchrl.envs.transforms import Transform
 
 from navhrl.envs import World
 from navhrl.modules.local_code import LocalCode
+from navhrl.modules.place_filter import PlaceFilter
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.stages.navigate import make_trainer
 from navhrl.trainers.agent_step import low_transitions
@@ -20,6 +21,7 @@ from navhrl.trainers.evaluation import distinct_starts
 from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.navigation import NavigationTrainer
 from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
+from navhrl.transforms import PlaceFilterTransform
 from tests.nav_worlds import (
     CORRIDOR,
     RECIPE_RULES,
@@ -979,22 +981,29 @@ class _ScrambledPose(Transform):
         return self._call(tensordict_reset)
 
 
-@pytest.mark.parametrize("input_code", ["cells", "local"])
-def test_nothing_pose_derived_reaches_the_agent(corridor, input_code) -> None:
+@pytest.mark.parametrize(
+    "input_code,filtered", [("cells", False), ("local", False), ("cells", True)]
+)
+def test_nothing_pose_derived_reaches_the_agent(corridor, input_code, filtered) -> None:
     """The default recipe (learned target node, hindsight, action repeat, neighbour subgoals)
     trained with the env's ``pose`` and ``at_target`` replaced by noise learns exactly the same:
     the same evaluations, losses, memories and learned target node. Only the recorded
     trajectory (Figure 10's poses) differs. With ``input_code=local`` the networks' local code
-    is fitted on the cache's cells (what the robot would see), not on poses."""
+    is fitted on the cache's cells (what the robot would see), not on poses; with the place
+    filter (``agent.place_filter``) its belief is carried along and read from cells only."""
     world, cache = corridor
     chain = torch.tensor([[0, 1], [1, 2], [2, 3]])
-    code = LocalCode.fit(cache.cells[cache.free].reshape(-1, cache.n_cells), 8)
+    cells = cache.cells[cache.free].reshape(-1, cache.n_cells)
+    code = LocalCode.fit(cells, 8)
+    place_filter = PlaceFilter.fit(cells, torch.arange(len(cells)) // 8, 8)
 
     def run(scramble: bool) -> NavigationTrainer:
         make = env_factory(cache, 4, world, step_size=0.5, target_radius=0.6, max_steps=80)
 
         def make_env(batch, start_mode, seed):
             env = make(batch, start_mode, seed)
+            if filtered:
+                env.transform.insert(1, PlaceFilterTransform(place_filter))
             if scramble:
                 env.append_transform(_ScrambledPose())
             return env
@@ -1030,3 +1039,4 @@ def test_nothing_pose_derived_reaches_the_agent(corridor, input_code) -> None:
         assert len(x) == len(y) > 0
         assert (x[: len(x)] == y[: len(y)]).all()
     assert plain.last_trajectory["pose"] != scrambled.last_trajectory["pose"]
+    assert ("place_belief" in plain._obs) == filtered

@@ -14,10 +14,15 @@ from navhrl.envs import PanoramaRenderer, RatLabEnv, World
 from navhrl.envs.navigation_env import NavigationEnv, compass_index
 from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.io import DamagedFileError, save_tensors
-from navhrl.modules import GWR, HierarchicalSFA
+from navhrl.modules import GWR, HierarchicalSFA, PlaceFilter
 from navhrl.state_io import load_tree, save_tree
 from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
-from navhrl.transforms import EncoderTransform, MapTransform, PoseCacheTransform
+from navhrl.transforms import (
+    EncoderTransform,
+    MapTransform,
+    PlaceFilterTransform,
+    PoseCacheTransform,
+)
 from tests.nav_worlds import CORRIDOR, build_trainer, coordinate_cache, env_factory, small_agent
 
 SMALL = [
@@ -178,10 +183,20 @@ def test_training_state_tree_roundtrip(tmp_path) -> None:
     fresh.load_state_dict(back["optim"])
 
 
-def _trainer(kind: str, repeat: int = 1) -> NavigationTrainer:
+def _trainer(kind: str, repeat: int = 1, filtered: bool = False) -> NavigationTrainer:
     world = World(CORRIDOR)
     cache = coordinate_cache(world, 0.5, bands=4)
     make_env = env_factory(cache, 4, world, step_size=0.5, max_steps=60)
+    if filtered:  # the place filter's belief in flight across the checkpoint
+        cells = cache.cells[cache.free].reshape(-1, cache.n_cells)
+        place_filter = PlaceFilter.fit(cells, torch.arange(len(cells)) // 8, 8)
+        plain = make_env
+
+        def make_env(batch, start_mode, seed):
+            env = plain(batch, start_mode, seed)
+            env.transform.insert(1, PlaceFilterTransform(place_filter))
+            return env
+
     extra = {"action_repeat": repeat, "hindsight": 1 if kind == "hrl" else 0} if repeat > 1 else {}
     return build_trainer(
         small_agent(kind), make_env, cache.n_cells, 4, cache.cells[::6, 4, 0], **extra
@@ -216,17 +231,21 @@ def _assert_same(a, b, path="") -> None:
         assert a == b, path
 
 
-@pytest.mark.parametrize(("kind", "repeat"), [("hrl", 1), ("ddqn", 1), ("hrl", 3)])
-def test_resume_continues_the_same_run(tmp_path, kind, repeat) -> None:
+@pytest.mark.parametrize(
+    ("kind", "repeat", "filtered"),
+    [("hrl", 1, False), ("ddqn", 1, False), ("hrl", 3, False), ("hrl", 1, True)],
+)
+def test_resume_continues_the_same_run(tmp_path, kind, repeat, filtered) -> None:
     """40 episodes in one go == 20 episodes, a fresh process-like restart from the checkpoint,
     then 20 more: the same learning curve, networks, optimisers, memories and counters (also
-    with repeated actions in flight and hindsight)."""
-    full = _trainer(kind, repeat)
+    with repeated actions in flight and hindsight, and with the place filter's beliefs)."""
+    full = _trainer(kind, repeat, filtered)
     full.train(40, tmp_path / "full")
-    part = _trainer(kind, repeat)
+    part = _trainer(kind, repeat, filtered)
     part.train(20, tmp_path / "part")  # the "killed" run's last checkpoint is at episode >= 20
     assert part.history[-1]["episode"] >= 20 and part.episodes < 40
-    resumed = _trainer(kind, repeat)
+    assert ("place_belief" in part._obs) == filtered
+    resumed = _trainer(kind, repeat, filtered)
     ckpt = latest_checkpoint(tmp_path / "part")
     assert ckpt is not None and ckpt.name == f"ep-{part.episodes:07d}"
     resumed.load(ckpt)

@@ -75,6 +75,8 @@ BAD = [
     (["agent.low.batch_size=9000"], "agent.low.batch_size=9000", "at most agent.low.buffer_size"),
     (["map.nodes=1"], "map.nodes=1", r"an integer >= 2 \(the PC-GWR.s n_nodes must be >= 2, got 1"),
     (["env.body_radius=0"], "env.body_radius=0.0", "a number > 0"),
+    (["agent.place_filter=-1"], "agent.place_filter=-1", "an integer >= 0"),
+    (["agent.place_filter_floor=1"], "agent.place_filter_floor=1.0", r"a number in \[0, 1\)"),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
     (
         ["agent.pipelined_learning=true", "device=cuda"],

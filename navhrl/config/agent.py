@@ -166,6 +166,13 @@ class AgentConfig:
     local_code_centres: int = 64
     #: local code: the bumps' width, in median distances between neighbouring prototypes
     local_code_width: float = 1.0
+    #: place cells filtered over the robot's own steps: 0 = each frame's own; k > 0 = the mean cells
+    #: of a belief over k prototypes of the exploration frames' cells, updated every step with the
+    #: exploration walk as motion model (PlaceFilter in navhrl/modules/place_filter.py; read by the
+    #: Q-networks and the PC-GWR; not in the paper; no pose)
+    place_filter: int = 0
+    #: the filter's floor: the belief's share spread evenly over all prototypes after each step
+    place_filter_floor: float = 0.001
     #: standardise place cells by their exploration mean/std (not in paper; input_code=cells)
     normalize_inputs: bool = True
     #: ... and clip them to +-5 std (ICA tails; null: no clip)

@@ -1,5 +1,5 @@
 """Reusable numerical modules: SFA, ICA, GWR, pixel PCA, ideal place cells, the place cells' local
-and diffused codes, topological maps (usable outside the pipeline)."""
+and diffused codes, the place filter, topological maps (usable outside the pipeline)."""
 
 from navhrl.modules.coded_map import CodedMap
 from navhrl.modules.diffused_code import DiffusedCode
@@ -9,6 +9,7 @@ from navhrl.modules.ica import ICA, amari_index
 from navhrl.modules.ideal_place_cells import IdealPlaceCells
 from navhrl.modules.local_code import LocalCode
 from navhrl.modules.pixel_pca import PixelPCA
+from navhrl.modules.place_filter import PlaceFilter
 from navhrl.modules.qnets import H_DQN, L_DQN, FlatDQN, Standardize
 from navhrl.modules.quadratic import QuadraticExpansion
 from navhrl.modules.sfa import SFA
@@ -26,6 +27,7 @@ __all__ = [
     "IdealPlaceCells",
     "LocalCode",
     "PixelPCA",
+    "PlaceFilter",
     "RATLAB_LAYERS",
     "SFA",
     "HierarchicalSFA",

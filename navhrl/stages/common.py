@@ -116,6 +116,8 @@ NEUTRAL = {
     ("agent", "option_unit"): "step",
     ("agent", "node_change_per"): "step",
     ("agent", "pipelined_learning"): False,
+    ("agent", "place_filter"): 0,
+    ("agent", "place_filter_floor"): 0.001,
 }
 #: options that shape only the head-direction network and the HD-GWR: left out of the keys of
 #: the folders they share with the place-cell artefacts (encoders, maps) and of the agent's,

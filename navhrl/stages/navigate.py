@@ -35,6 +35,7 @@ from navhrl.envs.navigation_env import NavigationEnv
 from navhrl.envs.pose_cache import PoseCodeCache
 from navhrl.io import atomic_write_text, cache_lock, write_json
 from navhrl.modules.local_code import LocalCode
+from navhrl.modules.place_filter import PlaceFilter
 from navhrl.stages.cells import trained_encoders
 from navhrl.stages.cells_analysis import reads_pose
 from navhrl.stages.common import (
@@ -44,7 +45,7 @@ from navhrl.stages.common import (
     load_or_rebuild,
     make_renderer,
 )
-from navhrl.stages.maps import maps_folder, trained_maps
+from navhrl.stages.maps import map_data_segments, maps_folder, trained_maps
 from navhrl.stages.maps_analysis import node_regions
 from navhrl.stages.navigate_analysis import (
     failure_anatomy,
@@ -57,7 +58,12 @@ from navhrl.stages.navigate_figures import figure9, figure10
 from navhrl.stages.navigate_table2 import aggregate, table2_markdown
 from navhrl.tracking import log_figures, log_metrics, log_summary
 from navhrl.trainers.navigation import NavigationTrainer, latest_checkpoint
-from navhrl.transforms import EncoderTransform, MapTransform, PoseCacheTransform
+from navhrl.transforms import (
+    EncoderTransform,
+    MapTransform,
+    PlaceFilterTransform,
+    PoseCacheTransform,
+)
 from navhrl.viz import save_figure
 
 __all__ = [
@@ -168,12 +174,15 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
     if encoding not in ("cache", "live"):
         raise ValueError(f"agent.encoding must be 'cache' or 'live', got {encoding!r}")
     cache = pose_cache(cfg, renderer, pc_net, folder) if encoding == "cache" else None
-    make_live_env = env_factory(cfg, renderer, pc_net, gwr)
     cells = data["pc_cells"].float()
+    filt = place_filter(cfg, cells)
+    make_live_env = env_factory(cfg, renderer, pc_net, gwr, filt)
     nodes = gwr(cells)
     regions = node_regions(nodes, data["pc_pose"][:, :2].float(), gwr.n_nodes)
     return {
-        "make_env": make_live_env if cache is None else env_factory(cfg, renderer, cache, gwr),
+        "make_env": make_live_env
+        if cache is None
+        else env_factory(cfg, renderer, cache, gwr, filt),
         "make_live_env": make_live_env,
         "n_cells": int(cells.shape[-1]),
         "n_nodes": int(gwr.n_nodes),
@@ -197,14 +206,31 @@ def local_code(agent: DictConfig, cells: torch.Tensor) -> LocalCode | None:
     )
 
 
+def place_filter(cfg: DictConfig, cells: torch.Tensor) -> PlaceFilter | None:
+    """The :class:`PlaceFilter` of the exploration frames' place ``cells`` (the maps' training
+    frames, their exploration sequences; prototypes seeded by ``map.seed``), or ``None`` while
+    ``agent.place_filter`` is 0."""
+    k = int(cfg.agent.place_filter)
+    if not k:
+        return None
+    segments = map_data_segments(cfg, len(cells))
+    floor = float(cfg.agent.place_filter_floor)
+    return PlaceFilter.fit(cells, segments, k, floor, int(cfg.map.seed))
+
+
 def env_factory(
-    cfg: DictConfig, renderer, place_cells: torch.nn.Module | PoseCodeCache, gwr: torch.nn.Module
+    cfg: DictConfig,
+    renderer,
+    place_cells: torch.nn.Module | PoseCodeCache,
+    gwr: torch.nn.Module,
+    place_filter: PlaceFilter | None = None,
 ):
     """``make_env(batch, start_mode, seed)`` of the navigation chain: ``NavigationEnv`` ->
     ``EncoderTransform(place-cell network)`` -> ``MapTransform(PC-GWR)`` (live: every step
     rendered and encoded), or with a :class:`PoseCodeCache` in the network's place
     ``NavigationEnv(pixels=False)`` -> ``PoseCacheTransform(cache)`` -> ``MapTransform(PC-GWR)``
-    (the same chain and map on the network's cells interpolated from the pose grid)."""
+    (the same chain and map on the network's cells interpolated from the pose grid); with a
+    ``place_filter`` a :class:`PlaceFilterTransform` between the cells and the map."""
     env_kw = navigation_env_kwargs(cfg)
     world = renderer.world
 
@@ -226,7 +252,8 @@ def env_factory(
         else:
             encode = EncoderTransform(place_cells, "pixels", "place_cells")
         env = NavigationEnv(world, pixels=not (cached or reads_pose(place_cells)), **common)
-        return TransformedEnv(env, Compose(encode, to_node))
+        steps = [encode] if place_filter is None else [encode, PlaceFilterTransform(place_filter)]
+        return TransformedEnv(env, Compose(*steps, to_node))
 
     return make_env
 

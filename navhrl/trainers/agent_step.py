@@ -161,14 +161,14 @@ class AgentStep:
         rendered) and none is reset. With ``moves`` (``no_reverse``) a new decision never
         reverses the robot's last move (the caller records this step's moves in them)."""
         action, subgoal = self._act(obs, tracker, explore, repeat, moves)
-        td = obs.select(*OBS_KEYS).clone(False)
+        td = obs.select(*OBS_KEYS, strict=False).clone(False)
         td["action"] = action
         if active is None:
             td, next_obs = env.step_and_maybe_reset(td)
         else:
             td["_step"] = active
             td = env.step(td)
-            next_obs = td["next"].select(*OBS_KEYS)
+            next_obs = td["next"].select(*OBS_KEYS, strict=False)
         nxt = td["next"]
         node, next_node = obs["pc_node"], nxt["pc_node"]
         env_reward = nxt["reward"].reshape(-1)
@@ -281,7 +281,7 @@ class AgentStep:
         n = mask.shape[0]
         fresh = env.reset(TensorDict(_reset=mask.reshape(n, 1), batch_size=[n], device=mask.device))
         out = next_obs.clone(False)
-        for key in OBS_KEYS:
+        for key in (k for k in OBS_KEYS if k in fresh):
             m = mask.reshape(n, *([1] * (fresh[key].ndim - 1)))
             out[key] = torch.where(m, fresh[key], next_obs[key])
         return out

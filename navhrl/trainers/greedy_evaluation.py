@@ -212,7 +212,9 @@ class GreedyEvaluation:
                 "rng": joint.rng.get_state(),
             }
         )
-        obs = torch.cat([fixed.select(*OBS_KEYS), val.select(*OBS_KEYS)])
+        obs = torch.cat(
+            [fixed.select(*OBS_KEYS, strict=False), val.select(*OBS_KEYS, strict=False)]
+        )
         sizes = [fixed.shape[0], val.shape[0]]
         return self._greedy_episodes(self.joint_eval_env, obs, sizes, True)
 

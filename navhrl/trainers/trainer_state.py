@@ -24,6 +24,7 @@ from navhrl.state_io import load_tree, save_tree
 
 __all__ = [
     "AGENT_KEYS",
+    "CHAIN_KEYS",
     "OBS_KEYS",
     "RECORD_KEYS",
     "TrainerCheckpoints",
@@ -37,7 +38,11 @@ log = logging.getLogger(__name__)
 AGENT_KEYS = ("place_cells", "pc_node", "collided")
 #: carried along for the records only (Figure 10's trajectory): never read by the agent
 RECORD_KEYS = ("pose",)
-OBS_KEYS = AGENT_KEYS + RECORD_KEYS
+#: carried along for the env chain only, where it has them (``agent.place_filter``'s belief):
+#: never read by the agent
+CHAIN_KEYS = ("place_belief",)
+#: an observation as the trainer keeps it; a key of ``CHAIN_KEYS`` that the env lacks is skipped
+OBS_KEYS = AGENT_KEYS + RECORD_KEYS + CHAIN_KEYS
 
 
 def base_env(env: EnvBase) -> EnvBase:
@@ -67,7 +72,7 @@ def _pending_evaluation(t: TrainerCheckpoints) -> dict[str, Any] | None:
 
 def trainer_state(t: TrainerCheckpoints) -> dict[str, Any]:
     """The trainer's state as a tree of tensors, numbers, strings, lists and dicts."""
-    obs = None if t._obs is None else t._obs.select(*OBS_KEYS).to_dict()
+    obs = None if t._obs is None else t._obs.select(*OBS_KEYS, strict=False).to_dict()
     return {
         "agent": _agent(t),
         "low": t.low.state_dict(),
@@ -142,7 +147,9 @@ def _load_robots(t: TrainerCheckpoints, state: dict[str, Any]) -> None:
     t._obs = None
     if state["obs"] is not None:
         obs = state["obs"]
-        t._obs = TensorDict({k: obs[k] for k in OBS_KEYS}, batch_size=[t.cfg.envs], device=t.device)
+        t._obs = TensorDict(
+            {k: obs[k] for k in OBS_KEYS if k in obs}, batch_size=[t.cfg.envs], device=t.device
+        )
     t._ep_return = state["ep_return"].to(t.device)
     t._ep_length = state["ep_length"].to(t.device)
     if t.recent is not None and state.get("recent") is not None:
