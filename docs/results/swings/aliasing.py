@@ -10,7 +10,10 @@ to score: 512 prototypes of the exploration frames' cells (k-means, as ``LocalCo
 placed at the mean position of the frames it wins; 512 robots walk 150 steps of one grid cell
 (0.25 units) over the free grid, facing their move, keeping it with probability 0.8 (a blocked
 move picks another); at each step the position read out of the single frame (the prototypes'
-kernel-weighted position) and out of the filter's belief, from step 20 on.
+kernel-weighted position) and out of the filter's belief, from step 20 on. Beside it, on 3000
+random free grid poses at random compass headings, how often a pose's nearest other pose in
+code space (standardised) lies more than 8 units away, for the cells and for the diffused code
+(``DiffusedCode``, 512 prototypes, 20 steps, width 1).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file
 
-from navhrl.modules import PlaceFilter
+from navhrl.modules import DiffusedCode, PlaceFilter
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "levers"))
 from diffused_code import exploration_sequences  # noqa: E402
@@ -38,6 +41,16 @@ def errors(err: list[torch.Tensor]) -> dict[str, float]:
         "p90": round(e.quantile(0.9).item(), 2),
         "share > 8 units": round((e > 8).double().mean().item(), 4),
     }
+
+
+def far_nearest_neighbours(code: torch.Tensor, pos: torch.Tensor) -> float:
+    """The share of poses whose nearest other pose in (standardised) code space lies more than
+    8 units away."""
+    z = (code - code.mean(0)) / code.std(0).clamp(min=1e-12)
+    d = torch.cdist(z, z)
+    d.fill_diagonal_(float("inf"))
+    far = (pos[d.argmin(1)] - pos).norm(dim=1) > 8
+    return round(far.double().mean().item(), 4)
 
 
 def main() -> None:
@@ -81,6 +94,12 @@ def main() -> None:
         ok = free[nxt[:, 0], nxt[:, 1]] & (nxt != pos).any(1)
         pos = torch.where(ok[:, None], nxt, pos)
         move = torch.where(ok, move, torch.randint(0, 8, (len(pos),), generator=g))
+    g = torch.Generator().manual_seed(0)
+    ij = free_ij[torch.randperm(len(free_ij), generator=g)[:3000]]
+    heading = torch.randint(0, 8, (len(ij),), generator=g)
+    x = grid_cells[ij[:, 0], ij[:, 1], heading].double()
+    diffused = DiffusedCode.fit(cells, segments, 512, 20, 1.0, 0).double()
+    grid_pos = ij.double() * 0.25
     out = {
         "command": "python docs/results/swings/aliasing.py " + " ".join(sys.argv[1:]),
         "exploration frames > 8 units from their prototype's mean position": round(
@@ -88,6 +107,10 @@ def main() -> None:
         ),
         "position read out of one frame": errors(single),
         "position read out of the filter's belief": errors(filtered),
+        "grid poses whose nearest pose in code space is > 8 units away": {
+            "place cells": far_nearest_neighbours(x, grid_pos),
+            "diffused code": far_nearest_neighbours(diffused(x), grid_pos),
+        },
     }
     print(json.dumps(out, indent=1))
     if args.out:
