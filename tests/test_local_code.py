@@ -35,6 +35,14 @@ def test_activities_are_gaussians_of_the_distance_on_the_unit_sphere() -> None:
     torch.testing.assert_close(code(x)[0, 0], torch.tensor(math.exp(-0.5)))
 
 
+def test_weights_are_the_activities_normalised_to_sum_one() -> None:
+    code = _code(torch.eye(3)[:2], sigma=0.5)
+    x = torch.tensor([[3.0, 0.0, 0.0], [0.0, 0.0, -2.0]])
+    near, far = 1.0, math.exp(-2 / (2 * 0.25))
+    expected = torch.tensor([[near, far], [1.0, 1.0]])
+    torch.testing.assert_close(code.weights(x), expected / expected.sum(1, keepdim=True))
+
+
 def test_standardisation_uses_the_fitted_statistics() -> None:
     code = _code(torch.tensor([[1.0, 0.0]]), sigma=1.0)
     code.mean = torch.tensor([10.0, -5.0])

@@ -88,8 +88,7 @@ class DiffusedCode(nn.Module):
 
     def weights(self, cells: Tensor) -> Tensor:
         """``[..., n_prototypes]`` kernel weights of the prototypes (rows sum to 1)."""
-        d2 = self.prototypes.squared_distances(cells)
-        return torch.softmax(-d2 / (2 * self.prototypes.sigma.to(d2.dtype).square()), dim=-1)
+        return self.prototypes.weights(cells)
 
     def raw(self, cells: Tensor) -> Tensor:
         """The kernel-weighted mean of the prototypes' diffused cells, before standardising."""

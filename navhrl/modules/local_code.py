@@ -80,6 +80,12 @@ class LocalCode(nn.Module):
         d2 = self.squared_distances(cells)
         return torch.exp(-d2 / (2 * self.sigma.to(d2.dtype).square()))
 
+    def weights(self, cells: Tensor) -> Tensor:
+        """``[..., n_centres]`` the bumps normalised to sum 1 (a softmax of
+        ``-d^2 / (2 sigma^2)``): the kernel weights of a lookup among the centres."""
+        d2 = self.squared_distances(cells)
+        return torch.softmax(-d2 / (2 * self.sigma.to(d2.dtype).square()), dim=-1)
+
     @classmethod
     @torch.no_grad()
     def fit(

@@ -56,8 +56,7 @@ class PlaceFilter(nn.Module):
 
     def weights(self, cells: Tensor) -> Tensor:
         """``[..., n_prototypes]`` kernel weights of the prototypes for ``cells`` (sum 1)."""
-        d2 = self.prototypes.squared_distances(cells)
-        return torch.softmax(-d2 / (2 * self.prototypes.sigma.to(d2.dtype).square()), dim=-1)
+        return self.prototypes.weights(cells)
 
     def _floored(self, belief: Tensor) -> Tensor:
         return (1 - self.floor) * belief + self.floor / belief.shape[-1]
