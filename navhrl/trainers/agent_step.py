@@ -37,7 +37,7 @@ from navhrl.trainers.learner import DoubleDQN
 from navhrl.trainers.no_reverse import LastMoves
 from navhrl.trainers.options import OptionTracker, Rewards, extrinsic_reward, intrinsic_reward
 from navhrl.trainers.subgoals import SubgoalRules
-from navhrl.trainers.trainer_state import OBS_KEYS
+from navhrl.trainers.trainer_state import OBS_KEYS, select_obs
 
 __all__ = ["AgentStep", "low_transitions"]
 
@@ -161,14 +161,14 @@ class AgentStep:
         rendered) and none is reset. With ``moves`` (``no_reverse``) a new decision never
         reverses the robot's last move (the caller records this step's moves in them)."""
         action, subgoal = self._act(obs, tracker, explore, repeat, moves)
-        td = obs.select(*OBS_KEYS, strict=False).clone(False)
+        td = select_obs(obs).clone(False)
         td["action"] = action
         if active is None:
             td, next_obs = env.step_and_maybe_reset(td)
         else:
             td["_step"] = active
             td = env.step(td)
-            next_obs = td["next"].select(*OBS_KEYS, strict=False)
+            next_obs = select_obs(td["next"])
         nxt = td["next"]
         node, next_node = obs["pc_node"], nxt["pc_node"]
         env_reward = nxt["reward"].reshape(-1)

@@ -26,7 +26,7 @@ from navhrl.trainers.evaluation import (
     success_ratio,
 )
 from navhrl.trainers.options import OptionTracker
-from navhrl.trainers.trainer_state import OBS_KEYS, base_env
+from navhrl.trainers.trainer_state import base_env, select_obs
 
 __all__ = ["GreedyEvaluation"]
 
@@ -212,9 +212,7 @@ class GreedyEvaluation:
                 "rng": joint.rng.get_state(),
             }
         )
-        obs = torch.cat(
-            [fixed.select(*OBS_KEYS, strict=False), val.select(*OBS_KEYS, strict=False)]
-        )
+        obs = torch.cat([select_obs(fixed), select_obs(val)])
         sizes = [fixed.shape[0], val.shape[0]]
         return self._greedy_episodes(self.joint_eval_env, obs, sizes, True)
 

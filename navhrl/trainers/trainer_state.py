@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Self
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 
 from navhrl.state_io import load_tree, save_tree
@@ -29,6 +29,7 @@ __all__ = [
     "RECORD_KEYS",
     "TrainerCheckpoints",
     "load_trainer_state",
+    "select_obs",
     "trainer_state",
 ]
 
@@ -43,6 +44,12 @@ RECORD_KEYS = ("pose",)
 CHAIN_KEYS = ("place_belief",)
 #: an observation as the trainer keeps it; a key of ``CHAIN_KEYS`` that the env lacks is skipped
 OBS_KEYS = AGENT_KEYS + RECORD_KEYS + CHAIN_KEYS
+
+
+def select_obs(td: TensorDictBase) -> TensorDictBase:
+    """``td``'s observation as the trainer keeps it: every agent and record key (an error if one
+    is missing) and the ``CHAIN_KEYS`` it has."""
+    return td.select(*AGENT_KEYS, *RECORD_KEYS, *(k for k in CHAIN_KEYS if k in td))
 
 
 def base_env(env: EnvBase) -> EnvBase:
@@ -72,7 +79,7 @@ def _pending_evaluation(t: TrainerCheckpoints) -> dict[str, Any] | None:
 
 def trainer_state(t: TrainerCheckpoints) -> dict[str, Any]:
     """The trainer's state as a tree of tensors, numbers, strings, lists and dicts."""
-    obs = None if t._obs is None else t._obs.select(*OBS_KEYS, strict=False).to_dict()
+    obs = None if t._obs is None else select_obs(t._obs).to_dict()
     return {
         "agent": _agent(t),
         "low": t.low.state_dict(),
