@@ -219,3 +219,8 @@ def test_navigate_stage_smoke_run_and_resume(tmp_path) -> None:
     _run([*base, "agent=ddqn", f"hydra.run.dir={flat}"], env)
     summary = json.loads((flat / "summary.json").read_text())
     assert summary["agent"] == "ddqn" and summary["table2"]["subgoals"] == 0
+    filtered = tmp_path / "filtered"  # the place filter between the cells and the map
+    _run([*base, "agent.place_filter=16", f"hydra.run.dir={filtered}"], env)
+    summary = json.loads((filtered / "summary.json").read_text())
+    assert set(summary["final_evaluation"]["success"]) == set(final["success"])
+    assert "PC-GWR node" in (filtered / "table1.md").read_text()

@@ -57,6 +57,21 @@ def test_the_walk_lets_the_belief_overrule_a_distant_match() -> None:
     assert belief[2] == 0 and belief[1] > belief[0] > 0
 
 
+def test_filter_sequences_restarts_at_each_sequence_and_steps_within_it() -> None:
+    filt = _three_state_filter(floor=0.1)
+    x = torch.tensor([[1.0, 0.1], [0.2, 1.0], [0.0, 1.0], [1.0, 0.0], [0.7, 0.7]])
+    seq = torch.tensor([[0, 0], [0, 0], [0, 0], [0, 1], [0, 1]])  # frames 0-2, then 3-4
+    b0 = filt.start(x[0])
+    b1 = filt.update(b0, x[1])
+    b2 = filt.update(b1, x[2])
+    b3 = filt.start(x[3])
+    b4 = filt.update(b3, x[4])
+    expected = filt.decode(torch.stack([b0, b1, b2, b3, b4]))
+    torch.testing.assert_close(filt.filter_sequences(x, seq), expected)
+    with pytest.raises(ValueError, match=r"one sequence id per frame: cells \(5, 2\)"):
+        filt.filter_sequences(x, seq[:4])
+
+
 def test_fit_links_consecutive_frames_and_averages_each_prototypes_cells() -> None:
     # two places far apart in cell space, visited in one sequence A A B B, then B A in another
     a, b = torch.tensor([1.0, 0.0, 0.0]), torch.tensor([0.0, 1.0, 0.0])

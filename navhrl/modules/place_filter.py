@@ -74,6 +74,33 @@ class PlaceFilter(nn.Module):
         """``[..., n_cells]``: the belief's mean cells, the filter's output."""
         return belief @ self.means.to(belief.dtype)
 
+    @torch.no_grad()
+    def filter_sequences(self, cells: Tensor, sequence: Tensor) -> Tensor:
+        """``[N, n_cells]``: the filter's output along recorded frames ``cells [N, n_cells]``,
+        started (:meth:`start`) at each sequence's first frame and stepped (:meth:`update`)
+        between consecutive frames of one sequence (``sequence``: one id per frame, ``[N]`` or
+        ``[N, k]``, as in :meth:`fit`): what the networks read along the robot's own
+        exploration."""
+        if cells.ndim != 2 or len(sequence) != len(cells):
+            raise ValueError(
+                f"PlaceFilter.filter_sequences needs [N, n_cells] cells and one sequence id "
+                f"per frame: cells {tuple(cells.shape)}, sequence ids {tuple(sequence.shape)}"
+            )
+        n = len(cells)
+        ids = torch.as_tensor(sequence).reshape(n, -1)
+        first = torch.ones(n, dtype=torch.bool)
+        first[1:] = (ids[1:] != ids[:-1]).any(-1)
+        index = torch.arange(n)
+        step = index - torch.cummax(torch.where(first, index, 0), 0).values
+        belief = torch.empty(n, self.n_prototypes, dtype=cells.dtype)
+        for t in range(int(step.max()) + 1 if n else 0):
+            at = (step == t).nonzero().squeeze(1)
+            if t == 0:
+                belief[at] = self.start(cells[at]).to(cells.dtype)
+            else:
+                belief[at] = self.update(belief[at - 1], cells[at])
+        return self.decode(belief)
+
     @classmethod
     @torch.no_grad()
     def fit(

@@ -179,6 +179,9 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
     make_live_env = env_factory(cfg, renderer, pc_net, gwr, filt)
     nodes = gwr(cells)
     regions = node_regions(nodes, data["pc_pose"][:, :2].float(), gwr.n_nodes)
+    seen = cells  # what the networks read along the exploration: with the filter, its output
+    if filt is not None:
+        seen = filt.filter_sequences(cells, map_data_segments(cfg, len(cells)))
     return {
         "make_env": make_live_env
         if cache is None
@@ -186,7 +189,7 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
         "make_live_env": make_live_env,
         "n_cells": int(cells.shape[-1]),
         "n_nodes": int(gwr.n_nodes),
-        "node_cells": node_mean_cells(cells, nodes, gwr.n_nodes),
+        "node_cells": node_mean_cells(seen, gwr(seen), gwr.n_nodes),
         "cell_stats": (cells.mean(0), cells.std(0)),
         "local_code": local_code(cfg.agent, cells),
         "world": world,

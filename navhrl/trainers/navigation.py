@@ -100,9 +100,9 @@ class NavigationTrainer(GreedyEvaluation, PipelinedLearning, TrainerCheckpoints)
         n_cells: number of place cells (state size).
         n_nodes: number of PC-GWR nodes (subgoals).
         node_cells: ``[n_nodes, n_cells]`` a typical place-cell vector of each node (the mean
-            of the exploration frames it wins,
-            :func:`navhrl.stages.navigate_analysis.node_mean_cells`): the states at which
-            Table 1 reads H_DQN's subgoal choice.
+            of the exploration frames it wins, with ``agent.place_filter`` of the filter's
+            output along them, :func:`navhrl.stages.navigate_analysis.node_mean_cells`): the
+            states at which Table 1 reads H_DQN's subgoal choice.
         cell_stats: ``(mean, std)`` of the place cells for the networks' input standardisation
             (used when ``cfg.normalize_inputs``; clipped to ``cfg.input_clip`` std): over the
             exploration frames, what the robot has seen.

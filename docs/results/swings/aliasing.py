@@ -2,14 +2,16 @@
 robot's own steps (``navhrl.modules.PlaceFilter``, ``agent.place_filter``) recovers, on the
 pose-grid cache of a maps stage.
 
-    python docs/results/swings/aliasing.py MAPS_DIR DATASET_DIR [--out JSON]
+    python docs/results/swings/aliasing.py MAPS_DIR DATASET_DIR [--prototypes K] [--floor F]
+        [--width W] [--out JSON]
 
 MAPS_DIR: ``<cache_dir>/maps/<key>`` (its ``place_cell_grid-0.25.safetensors`` and
 ``map_data.safetensors``); DATASET_DIR: ``<cache_dir>/exploration/<key>``. The poses serve only
-to score: 512 prototypes of the exploration frames' cells (k-means, as ``LocalCode``), each
-placed at the mean position of the frames it wins; 512 robots walk 150 steps of one grid cell
-(0.25 units) over the free grid, facing their move, keeping it with probability 0.8 (a blocked
-move picks another); at each step the position read out of the single frame (the prototypes'
+to score: K prototypes (512) of the exploration frames' cells (k-means, as ``LocalCode``; the
+kernel width W (1) times the fitted one; the filter's floor F 0.001), each placed at the mean
+position of the frames it wins; 512 robots walk 150 steps of one grid cell (0.25 units) over
+the free grid, facing their move, keeping it with probability 0.8 (a blocked move picks
+another); at each step the position read out of the single frame (the prototypes'
 kernel-weighted position) and out of the filter's belief, from step 20 on. Beside it, on 3000
 random free grid poses at random compass headings, how often a pose's nearest other pose in
 code space (standardised) lies more than 8 units away, for the cells and for the diffused code
@@ -57,6 +59,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("maps", type=Path)
     p.add_argument("dataset", type=Path)
+    p.add_argument("--prototypes", type=int, default=512, help="the filter's prototypes")
+    p.add_argument("--floor", type=float, default=0.001, help="the filter's floor")
+    p.add_argument("--width", type=float, default=1.0, help="the kernel width, x the fitted width")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     torch.set_num_threads(1)
@@ -64,10 +69,12 @@ def main() -> None:
     data = load_file(args.maps / "map_data.safetensors")
     cells, pose = data["pc_cells"], data["pc_pose"][:, :2].double()
     segments = torch.as_tensor(exploration_sequences(args.dataset, 2))
-    filt = PlaceFilter.fit(cells, segments, 512, 0.001, 0)
+    k = args.prototypes
+    filt = PlaceFilter.fit(cells, segments, k, args.floor, 0)
+    filt.prototypes.sigma *= args.width
     labels = torch.cdist(filt.prototypes.unit(cells), filt.prototypes.centres).argmin(1)
-    counts = torch.bincount(labels, minlength=512).double().clamp(min=1)
-    where = torch.zeros(512, 2, dtype=torch.float64).index_add_(0, labels, pose) / counts[:, None]
+    counts = torch.bincount(labels, minlength=k).double().clamp(min=1)
+    where = torch.zeros(k, 2, dtype=torch.float64).index_add_(0, labels, pose) / counts[:, None]
     spread = (pose - where[labels]).norm(dim=1)
 
     free, grid_cells = grid["free"], grid["cells"]
@@ -82,7 +89,7 @@ def main() -> None:
         w = filt.weights(x).double()
         belief = w if belief is None else belief @ filt.walk.double() * w
         belief = belief / belief.sum(1, keepdim=True)
-        belief = 0.999 * belief + 0.001 / 512
+        belief = (1 - args.floor) * belief + args.floor / k
         true = pos.double() * 0.25
         single.append((w @ where - true).norm(dim=1))
         filtered.append((belief @ where - true).norm(dim=1))
