@@ -175,13 +175,14 @@ def navigation_setup(cfg: DictConfig) -> dict[str, Any]:
         raise ValueError(f"agent.encoding must be 'cache' or 'live', got {encoding!r}")
     cache = pose_cache(cfg, renderer, pc_net, folder) if encoding == "cache" else None
     cells = data["pc_cells"].float()
-    filt = place_filter(cfg, cells)
+    segments = map_data_segments(cfg, len(cells)) if cfg.agent.place_filter else None
+    filt = place_filter(cfg, cells, segments)
     make_live_env = env_factory(cfg, renderer, pc_net, gwr, filt)
     nodes = gwr(cells)
     regions = node_regions(nodes, data["pc_pose"][:, :2].float(), gwr.n_nodes)
     seen = cells  # what the networks read along the exploration: with the filter, its output
     if filt is not None:
-        seen = filt.filter_sequences(cells, map_data_segments(cfg, len(cells)))
+        seen = filt.filter_sequences(cells, segments)
     return {
         "make_env": make_live_env
         if cache is None
@@ -209,14 +210,17 @@ def local_code(agent: DictConfig, cells: torch.Tensor) -> LocalCode | None:
     )
 
 
-def place_filter(cfg: DictConfig, cells: torch.Tensor) -> PlaceFilter | None:
+def place_filter(
+    cfg: DictConfig, cells: torch.Tensor, segments: torch.Tensor | None = None
+) -> PlaceFilter | None:
     """The :class:`PlaceFilter` of the exploration frames' place ``cells`` (the maps' training
-    frames, their exploration sequences; prototypes seeded by ``map.seed``), or ``None`` while
-    ``agent.place_filter`` is 0."""
+    frames, their exploration sequences ``segments``, :func:`map_data_segments` if not given;
+    prototypes seeded by ``map.seed``), or ``None`` while ``agent.place_filter`` is 0."""
     k = int(cfg.agent.place_filter)
     if not k:
         return None
-    segments = map_data_segments(cfg, len(cells))
+    if segments is None:
+        segments = map_data_segments(cfg, len(cells))
     floor = float(cfg.agent.place_filter_floor)
     return PlaceFilter.fit(cells, segments, k, floor, int(cfg.map.seed))
 
